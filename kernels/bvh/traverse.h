@@ -1,0 +1,250 @@
+/* 4-wide BVH traversal: closest hit and any hit against the triangles of bvh/bvh_types.h.
+ *
+ *   bool bvh_closest_hit(BVH_PARAMS, float3 o, float3 d, float tmin, float tmax, TriHit *hit);
+ *   bool bvh_any_hit(BVH_PARAMS, float3 o, float3 d, float tmin, float tmax);
+ *
+ * Both accept hits with tmin < t < tmax, t in units of d (d need not be normalised).
+ * hit->prim is the scene-order triangle index (-1 and t = tmax when nothing is hit); u, v are the
+ * barycentrics with p = (1-u-v) p0 + u p1 + v p2. Callers pass BVH_ARGS from a kernel declared
+ * with BVH_PARAMS.
+ *
+ * One node visit tests the 4 child boxes with float4 arithmetic (robust slab test, far distance
+ * enlarged by 1 + 2 gamma(3) as in pbrt, NaNs from 0 * inf ignored); a leaf is one packet of 4
+ * triangles tested with float4 arithmetic by the watertight test of Woop, Benthin and Wald 2013
+ * (without the double-precision fallback, which OpenCL 1.2 float-only cannot do: an edge whose
+ * edge function rounds to exactly 0 is then reported by both neighbours, never by neither).
+ * Closest hit visits children nearest first with a fixed stack of BVH_STACK_SIZE entries (the host
+ * build guarantees its tree needs no more); any hit stops at the first hit.
+ *
+ * -D BVH_STATS compiles counters in (bvh_closest_hit_stats / bvh_any_hit_stats: node visits and
+ * triangle packets tested); without it they cost nothing.
+ */
+#ifndef PYRENDER_PMC_BVH_TRAVERSE_H
+#define PYRENDER_PMC_BVH_TRAVERSE_H
+
+#include "bvh/bvh_types.h"
+
+#ifndef BVH_STACK_SIZE
+#define BVH_STACK_SIZE 64   /* = STACK_SIZE in pyrender_pmc/accel/bvh.py */
+#endif
+
+typedef struct { float t; float u; float v; int prim; } TriHit;
+
+#define BVH_PARAMS const __global Bvh4Node *bvh_nodes, const __global BvhTriPacket *bvh_tris
+#define BVH_ARGS bvh_nodes, bvh_tris
+
+/* 1 + 2 gamma(3), gamma(n) = n eps / (1 - n eps), eps = 2^-24 */
+#define BVH_FAR_SCALE 1.0000003576278687f
+
+#ifdef BVH_STATS
+#define BVH_COUNT(p, f) ((p)->f++)
+#else
+#define BVH_COUNT(p, f)
+#endif
+
+typedef struct { int nodes; int packets; } BvhStats;
+
+/* per-ray constants */
+typedef struct {
+    float3 o, inv;       /* origin, 1/d (+-inf for zero components) */
+    int nx, ny, nz;      /* float4 slab index of the near plane per axis: 2*axis + (d < 0) */
+    int kx, ky, kz;      /* watertight test: kz = dominant axis of d, (kx, ky) keep the winding */
+    float sx, sy, sz;    /* shear constants d[kx]/d[kz], d[ky]/d[kz], 1/d[kz] */
+    float okx, oky, okz; /* origin permuted */
+} BvhRay;
+
+inline float bvh_comp(float3 v, int i) { return i == 0 ? v.x : (i == 1 ? v.y : v.z); }
+
+inline void bvh_ray_setup(BvhRay *r, float3 o, float3 d) {
+    r->o = o;
+    r->inv = (float3)(1.0f) / d;
+    r->nx = signbit(r->inv.x) ? 1 : 0;
+    r->ny = signbit(r->inv.y) ? 3 : 2;
+    r->nz = signbit(r->inv.z) ? 5 : 4;
+    float3 a = fabs(d);
+    int kz = (a.x >= a.y) ? (a.x >= a.z ? 0 : 2) : (a.y >= a.z ? 1 : 2);
+    int kx = kz == 2 ? 0 : kz + 1;
+    int ky = kx == 2 ? 0 : kx + 1;
+    float dz = bvh_comp(d, kz);
+    if (dz < 0.0f) { int tmp = kx; kx = ky; ky = tmp; }
+    r->kx = kx; r->ky = ky; r->kz = kz;
+    r->sx = bvh_comp(d, kx) / dz;
+    r->sy = bvh_comp(d, ky) / dz;
+    r->sz = 1.0f / dz;
+    r->okx = bvh_comp(o, kx); r->oky = bvh_comp(o, ky); r->okz = bvh_comp(o, kz);
+}
+
+/* Slab test of a node's 4 child boxes against [tmin, tmax]; returns the hit mask, *tnear the entry
+ * distances. Comparisons are written so that a NaN (0 * inf: origin on a slab plane of a ray parallel
+ * to it) leaves the interval unchanged. */
+inline int4 bvh_box4(const __global Bvh4Node *node, const BvhRay *r, float tmin, float tmax, float4 *tnear) {
+    const __global float4 *s = (const __global float4 *)node;
+    float4 tn = (float4)(tmin), tf = (float4)(tmax);
+    float4 a, b;
+    a = (s[r->nx] - r->o.x) * r->inv.x;
+    b = (s[r->nx ^ 1] - r->o.x) * r->inv.x * BVH_FAR_SCALE;
+    tn = a > tn ? a : tn;
+    tf = b < tf ? b : tf;
+    a = (s[r->ny] - r->o.y) * r->inv.y;
+    b = (s[r->ny ^ 1] - r->o.y) * r->inv.y * BVH_FAR_SCALE;
+    tn = a > tn ? a : tn;
+    tf = b < tf ? b : tf;
+    a = (s[r->nz] - r->o.z) * r->inv.z;
+    b = (s[r->nz ^ 1] - r->o.z) * r->inv.z * BVH_FAR_SCALE;
+    tn = a > tn ? a : tn;
+    tf = b < tf ? b : tf;
+    *tnear = tn;
+    return tn <= tf;
+}
+
+/* Watertight test of one packet of 4 triangles. Returns the mask of lanes hit with tmin < t < tmax;
+ * *t = distances, *u, *v the barycentrics of vertices 1 and 2 (valid in hit lanes). */
+inline int4 bvh_packet4(const __global BvhTriPacket *pk, const BvhRay *r, float tmin, float tmax,
+                        float4 *t, float4 *u, float4 *v, bool want_uv) {
+    /* contraction into fma would make the edge functions of two triangles sharing an edge differ in
+     * rounding, which breaks watertightness: keep every product rounded */
+#pragma OPENCL FP_CONTRACT OFF
+    const __global float4 *P = (const __global float4 *)pk;
+    float4 Az = P[r->kz] - r->okz;
+    float4 Bz = P[3 + r->kz] - r->okz;
+    float4 Cz = P[6 + r->kz] - r->okz;
+    float4 ax = (P[r->kx] - r->okx) - r->sx * Az;
+    float4 ay = (P[r->ky] - r->oky) - r->sy * Az;
+    float4 bx = (P[3 + r->kx] - r->okx) - r->sx * Bz;
+    float4 by = (P[3 + r->ky] - r->oky) - r->sy * Bz;
+    float4 cx = (P[6 + r->kx] - r->okx) - r->sx * Cz;
+    float4 cy = (P[6 + r->ky] - r->oky) - r->sy * Cz;
+    float4 U = cx * by - cy * bx;
+    float4 V = ax * cy - ay * cx;
+    float4 W = bx * ay - by * ax;
+    float4 zero = (float4)(0.0f);
+    int4 neg = (U < zero) | (V < zero) | (W < zero);
+    int4 pos = (U > zero) | (V > zero) | (W > zero);
+    float4 det = U + V + W;
+    int4 ok = ~(neg & pos) & (det != zero);
+    if (!any(ok)) return (int4)(0);
+    float4 T = r->sz * (U * Az + V * Bz + W * Cz);
+    float4 rcp = (float4)(1.0f) / det;
+    float4 tt = T * rcp;
+    ok &= (tt > (float4)(tmin)) & (tt < (float4)(tmax));
+    *t = tt;
+    if (want_uv) { *u = V * rcp; *v = W * rcp; }
+    return ok;
+}
+
+/* compare-exchange of (distance, child) pairs: ascending distance */
+#define BVH_CSWAP(da, ca, db, cb) { \
+    bool sw_ = db < da; float td_ = sw_ ? db : da; int tc_ = sw_ ? cb : ca; \
+    db = sw_ ? da : db; cb = sw_ ? ca : cb; da = td_; ca = tc_; }
+
+inline bool bvh_closest_hit_stats(BVH_PARAMS, float3 o, float3 d, float tmin, float tmax, TriHit *hit,
+                                  BvhStats *st) {
+    BvhRay r;
+    bvh_ray_setup(&r, o, d);
+    int stack_c[BVH_STACK_SIZE];
+    float stack_t[BVH_STACK_SIZE];
+    int sp = 0;
+    float best = tmax, bu = 0.0f, bv = 0.0f;
+    int prim = -1;
+    int cur = 0;  /* root */
+    for (;;) {
+        if (cur >= 0) {
+            const __global Bvh4Node *node = bvh_nodes + cur;
+            BVH_COUNT(st, nodes);
+            float4 tn;
+            int4 m = bvh_box4(node, &r, tmin, best, &tn);
+            int4 ch = node->child;
+            float4 key = m ? tn : (float4)(INFINITY);
+            int n = -(m.x + m.y + m.z + m.w);
+            if (n == 0) goto pop;
+            float d0 = key.x, d1 = key.y, d2 = key.z, d3 = key.w;
+            int c0 = ch.x, c1 = ch.y, c2 = ch.z, c3 = ch.w;
+            if (n == 1) {
+                cur = m.x ? c0 : (m.y ? c1 : (m.z ? c2 : c3));
+                continue;
+            }
+            /* sorting network, ascending; misses (inf) end up last */
+            BVH_CSWAP(d0, c0, d1, c1);
+            BVH_CSWAP(d2, c2, d3, c3);
+            BVH_CSWAP(d0, c0, d2, c2);
+            BVH_CSWAP(d1, c1, d3, c3);
+            BVH_CSWAP(d1, c1, d2, c2);
+            /* push the farther ones, farthest first; go to the nearest */
+            if (n == 4) { stack_c[sp] = c3; stack_t[sp] = d3; sp++; }
+            if (n >= 3) { stack_c[sp] = c2; stack_t[sp] = d2; sp++; }
+            stack_c[sp] = c1; stack_t[sp] = d1; sp++;
+            cur = c0;
+            continue;
+        } else {
+            BVH_COUNT(st, packets);
+            const __global BvhTriPacket *pk = bvh_tris + (-1 - cur);
+            float4 t4, u4, v4;
+            int4 ok = bvh_packet4(pk, &r, tmin, best, &t4, &u4, &v4, true);
+            if (any(ok)) {
+                float4 tt = ok ? t4 : (float4)(INFINITY);
+                float mt = fmin(fmin(tt.x, tt.y), fmin(tt.z, tt.w));
+                int4 pr = pk->prim;
+                if (tt.x == mt)      { prim = pr.x; bu = u4.x; bv = v4.x; }
+                else if (tt.y == mt) { prim = pr.y; bu = u4.y; bv = v4.y; }
+                else if (tt.z == mt) { prim = pr.z; bu = u4.z; bv = v4.z; }
+                else                 { prim = pr.w; bu = u4.w; bv = v4.w; }
+                best = mt;
+            }
+        }
+pop:
+        for (;;) {
+            if (sp == 0) goto done;
+            --sp;
+            if (stack_t[sp] <= best) break;
+        }
+        cur = stack_c[sp];
+    }
+done:
+    hit->t = best;
+    hit->u = bu;
+    hit->v = bv;
+    hit->prim = prim;
+    return prim >= 0;
+}
+
+inline bool bvh_any_hit_stats(BVH_PARAMS, float3 o, float3 d, float tmin, float tmax, BvhStats *st) {
+    BvhRay r;
+    bvh_ray_setup(&r, o, d);
+    int stack_c[BVH_STACK_SIZE];
+    int sp = 0;
+    int cur = 0;
+    for (;;) {
+        if (cur >= 0) {
+            const __global Bvh4Node *node = bvh_nodes + cur;
+            BVH_COUNT(st, nodes);
+            float4 tn;
+            int4 m = bvh_box4(node, &r, tmin, tmax, &tn);
+            int4 ch = node->child;
+            int next = -1 << 30;   /* sentinel: none yet */
+            if (m.x) next = ch.x;
+            if (m.y) { if (next != (-1 << 30)) stack_c[sp++] = next; next = ch.y; }
+            if (m.z) { if (next != (-1 << 30)) stack_c[sp++] = next; next = ch.z; }
+            if (m.w) { if (next != (-1 << 30)) stack_c[sp++] = next; next = ch.w; }
+            if (next != (-1 << 30)) { cur = next; continue; }
+        } else {
+            BVH_COUNT(st, packets);
+            float4 t4, u4, v4;
+            int4 ok = bvh_packet4(bvh_tris + (-1 - cur), &r, tmin, tmax, &t4, &u4, &v4, false);
+            if (any(ok)) return true;
+        }
+        if (sp == 0) return false;
+        cur = stack_c[--sp];
+    }
+}
+
+inline bool bvh_closest_hit(BVH_PARAMS, float3 o, float3 d, float tmin, float tmax, TriHit *hit) {
+    BvhStats st;
+    return bvh_closest_hit_stats(BVH_ARGS, o, d, tmin, tmax, hit, &st);
+}
+
+inline bool bvh_any_hit(BVH_PARAMS, float3 o, float3 d, float tmin, float tmax) {
+    BvhStats st;
+    return bvh_any_hit_stats(BVH_ARGS, o, d, tmin, tmax, &st);
+}
+
+#endif

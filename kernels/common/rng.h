@@ -1,0 +1,66 @@
+/* Counter-based random numbers: Philox4x32-10 (Salmon et al. 2011, "Parallel random numbers:
+ * as easy as 1, 2, 3"), written from the paper's description.
+ *
+ * A stream is a pure function of (seed, purpose, path id, step): the key is (seed, purpose), the
+ * counter is (path id low, path id high, step, block). Nothing depends on the buffer slot or the
+ * launch order, so every run is reproducible from its seed, on any device. `purpose` separates
+ * independent uses (camera sampling, BSDF, light sampling, Russian roulette, mutations, ...), `path
+ * id` is a globally unique id of the path (e.g. pixel + npix * sample index), `step` the bounce or
+ * mutation number. Each call of rng_next() yields four fresh uniform floats in [0, 1).
+ */
+#ifndef PYRENDER_PMC_RNG_H
+#define PYRENDER_PMC_RNG_H
+
+#define RNG_PURPOSE_CAMERA   1u
+#define RNG_PURPOSE_BSDF     2u
+#define RNG_PURPOSE_LIGHT    3u
+#define RNG_PURPOSE_RR       4u
+#define RNG_PURPOSE_TEST     99u
+
+typedef struct {
+    uint4 ctr;
+    uint2 key;
+} Rng;
+
+inline uint mulhilo32(uint a, uint b, uint *hi) {
+    *hi = mul_hi(a, b);
+    return a * b;
+}
+
+inline uint4 philox4x32_10(uint4 c, uint2 k) {
+    const uint M0 = 0xD2511F53u, M1 = 0xCD9E8D57u;
+    const uint W0 = 0x9E3779B9u, W1 = 0xBB67AE85u;
+    for (int r = 0; r < 10; ++r) {
+        uint hi0, hi1;
+        uint lo0 = mulhilo32(M0, c.x, &hi0);
+        uint lo1 = mulhilo32(M1, c.z, &hi1);
+        c = (uint4)(hi1 ^ c.y ^ k.x, lo1, hi0 ^ c.w ^ k.y, lo0);
+        k.x += W0;
+        k.y += W1;
+    }
+    return c;
+}
+
+/* uniform float in [0, 1) from the top 24 bits */
+inline float u32_to_unit(uint x) { return (float)(x >> 8) * (1.0f / 16777216.0f); }
+
+inline Rng rng_init(uint seed, uint purpose, ulong path_id, uint step) {
+    Rng r;
+    r.key = (uint2)(seed, purpose);
+    r.ctr = (uint4)((uint)(path_id & 0xffffffffUL), (uint)(path_id >> 32), step, 0u);
+    return r;
+}
+
+inline float4 rng_next4(Rng *r) {
+    uint4 x = philox4x32_10(r->ctr, r->key);
+    r->ctr.w += 1u;
+    return (float4)(u32_to_unit(x.x), u32_to_unit(x.y), u32_to_unit(x.z), u32_to_unit(x.w));
+}
+
+inline uint4 rng_next_u4(Rng *r) {
+    uint4 x = philox4x32_10(r->ctr, r->key);
+    r->ctr.w += 1u;
+    return x;
+}
+
+#endif

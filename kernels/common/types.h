@@ -1,0 +1,138 @@
+/* Every POD struct shared between the host and the device.
+ *
+ * Rules (so numpy can mirror them exactly, see pyrender_pmc/layout.py):
+ *  - only 4-byte scalars (int, uint, float) and float4/int4 (16-byte aligned);
+ *  - no float3 fields (its size is 16 but its alignment rules differ between compilers);
+ *  - every struct is padded by hand to a multiple of 16 bytes.
+ * The LAYOUT_FIELDS X-macro at the end lists every field; the layout self-test
+ * (kernels/testing/layout.cl) writes sizeof/offsetof for each entry and
+ * pyrender_pmc/layout.py compares them with the numpy dtypes on every device.
+ */
+#ifndef PYRENDER_PMC_TYPES_H
+#define PYRENDER_PMC_TYPES_H
+
+/* BVH node / triangle records and their BVH_LAYOUT_FIELDS / BVH_LAYOUT_STRUCTS lists */
+#include "bvh/bvh_types.h"
+
+/* ---- materials -------------------------------------------------------- */
+#define MAT_DIFFUSE     0  /* Lambertian, two-sided                     D */
+#define MAT_MIRROR      1  /* ideal specular reflection                 S */
+#define MAT_DIELECTRIC  2  /* smooth dielectric, Fresnel refl./refr.    S */
+#define MAT_CONDUCTOR   3  /* rough conductor, GGX microfacets, eta/k   D (glossy: not a delta) */
+#define MAT_NULL_BSDF   4  /* black, reflects nothing (e.g. the light quad) D */
+
+#define MAT_FLAG_SPECULAR 1 /* the BSDF is a Dirac delta: the vertex is S in Heckbert notation */
+
+typedef struct {
+    int   type;       /* MAT_* */
+    int   flags;      /* MAT_FLAG_* */
+    float ior;        /* dielectric: IOR inside / IOR outside (eta of the interior) */
+    float alpha;      /* conductor: GGX alpha (roughness^2 convention is the scene loader's) */
+    float4 albedo;    /* diffuse reflectance, or specular tint of mirror/dielectric (rgb, w unused) */
+    float4 eta;       /* conductor: real part of the complex IOR (rgb) */
+    float4 k;         /* conductor: imaginary part (rgb) */
+} Material;
+
+/* ---- lights ----------------------------------------------------------- */
+/* One record per emitting triangle. Lights are one-sided diffuse area lights:
+ * they emit on the side of the triangle's geometric normal. A light is chosen
+ * with probability proportional to its power (area x luminance of radiance),
+ * from the CDF `cdf`, then a point uniformly on its area. */
+typedef struct {
+    float4 p0;        /* vertices (w unused) */
+    float4 p1;
+    float4 p2;
+    float4 radiance;  /* rgb emitted radiance, w = luminance */
+    float4 n;         /* unit geometric normal (xyz), w = area */
+    float  cdf;       /* inclusive CDF of the light-selection distribution */
+    float  pmf;       /* probability of choosing this light */
+    int    prim;      /* triangle index in scene order */
+    int    pad0;
+} EmissiveTri;
+
+/* ---- camera ----------------------------------------------------------- */
+/* Pinhole camera. right = normalize(forward x up), up' = right x forward.
+ * A raster point (x, y) in pixels, y = 0 at the top row, maps to the direction
+ * forward + (2(x/W) - 1) * tan_half_fov * aspect * right + (1 - 2(y/H)) * tan_half_fov * up'. */
+typedef struct {
+    float4 origin;
+    float4 forward;   /* unit */
+    float4 right;     /* unit */
+    float4 up;        /* unit, orthogonal to forward and right */
+    float  tan_half_fov;  /* tan(vertical fov / 2) */
+    float  aspect;        /* width / height */
+    int    width;
+    int    height;
+    float  image_plane_area; /* area of the image plane at distance 1: (2 tan)^2 aspect */
+    int    pad0, pad1, pad2;
+} Camera;
+
+/* ---- scene summary passed to every kernel ------------------------------ */
+typedef struct {
+    int   n_triangles;
+    int   n_spheres;
+    int   n_lights;          /* emissive triangles */
+    int   max_segments;      /* maximum path length in segments, camera ray and emitter edge included */
+    int   rr_start;          /* Russian roulette from this many segments on */
+    int   seed;
+    int   pad0, pad1;
+    float scene_radius;      /* largest coordinate magnitude in the scene (max norm of any point), for ray epsilons */
+    float ray_eps;           /* relative self-intersection offset */
+    float pad2, pad3;
+} SceneInfo;
+
+/* ---- light paths stored on the device (for the MCMC kernels) ----------- */
+#define VTX_CAMERA    1
+#define VTX_DIFFUSE   2    /* a non-delta BSDF vertex: D */
+#define VTX_SPECULAR  4    /* a delta BSDF vertex: S */
+#define VTX_EMITTER   8    /* on a light: L */
+#define VTX_REFRACT   16   /* at an S vertex: the refracted lobe was taken (else reflected) */
+#define VTX_INSIDE    32   /* the incoming (eye-side) direction arrives from the inside of a dielectric */
+
+typedef struct {
+    float4 p;          /* position (w unused) */
+    float4 ng;         /* unit geometric normal */
+    float4 ns;         /* unit shading normal */
+    float  u, v;       /* barycentric coordinates of the hit on the primitive (or sphere uv) */
+    int    prim;       /* primitive id: triangles [0, n_tri), spheres n_tri + i; -1 for the camera */
+    int    material;   /* material index */
+    int    flags;      /* VTX_* */
+    int    light;      /* emitter index for L vertices, else -1 */
+    int    pad0, pad1;
+} PathVertex;
+
+/* Per-path header. Vertices of path i are vertices[i * MAX_PATH_VERTICES + j],
+ * j = 0 is the camera vertex, written eye-first. */
+typedef struct {
+    float4 f;          /* contribution f / p of the whole path (rgb), w = luminance */
+    float  pixel_x;    /* raster position of the camera ray */
+    float  pixel_y;
+    int    n_vertices; /* camera vertex included */
+    int    pool;       /* which regeneration pool produced it (0 = stratified pixel pool) */
+    float  R;          /* regeneration weight R carried into every deposit */
+    float  energy;     /* remaining energy of a population member */
+    int    pad0, pad1;
+} PathHeader;
+
+/* ---- layout self-test field list -------------------------------------- */
+#define LAYOUT_FIELDS(X) \
+    X(Material, type) X(Material, flags) X(Material, ior) X(Material, alpha) \
+    X(Material, albedo) X(Material, eta) X(Material, k) \
+    X(EmissiveTri, p0) X(EmissiveTri, p1) X(EmissiveTri, p2) X(EmissiveTri, radiance) \
+    X(EmissiveTri, n) X(EmissiveTri, cdf) X(EmissiveTri, pmf) X(EmissiveTri, prim) \
+    X(Camera, origin) X(Camera, forward) X(Camera, right) X(Camera, up) \
+    X(Camera, tan_half_fov) X(Camera, aspect) X(Camera, width) X(Camera, height) \
+    X(Camera, image_plane_area) \
+    X(SceneInfo, n_triangles) X(SceneInfo, n_spheres) X(SceneInfo, n_lights) \
+    X(SceneInfo, max_segments) X(SceneInfo, rr_start) X(SceneInfo, seed) \
+    X(SceneInfo, scene_radius) X(SceneInfo, ray_eps) \
+    X(PathVertex, p) X(PathVertex, ng) X(PathVertex, ns) X(PathVertex, u) X(PathVertex, v) \
+    X(PathVertex, prim) X(PathVertex, material) X(PathVertex, flags) X(PathVertex, light) \
+    X(PathHeader, f) X(PathHeader, pixel_x) X(PathHeader, pixel_y) X(PathHeader, n_vertices) \
+    X(PathHeader, pool) X(PathHeader, R) X(PathHeader, energy) \
+    BVH_LAYOUT_FIELDS(X)
+
+#define LAYOUT_STRUCTS(X) X(Material) X(EmissiveTri) X(Camera) X(SceneInfo) X(PathVertex) X(PathHeader) \
+    BVH_LAYOUT_STRUCTS(X)
+
+#endif

@@ -1,0 +1,24 @@
+/* Films.
+ *  - The per-pixel film: sum and sum of squares of the per-sample estimates, per channel, plus a
+ *    sample count. Each pixel is written by exactly one work-item per launch, so the same seed gives a
+ *    bitwise-equal image on the same device.
+ *  - The splat film: deposits at arbitrary pixels (light tracing, energy redistribution) by float
+ *    atomic add (kernels/common/atomics.h). Concurrent adds land in an unspecified order, so images
+ *    from the same seed are equal up to the order of float summation, not bitwise.
+ * Layout of both: float4 per pixel, row-major, row 0 at the top; .w unused (sum) / luminance (sum2).
+ */
+#ifndef PYRENDER_PMC_FILM_H
+#define PYRENDER_PMC_FILM_H
+
+#include "common/atomics.h"
+
+inline void splat_add(__global float4 *splat, int width, int height, float x, float y, float3 v) {
+    int ix = (int)floor(x), iy = (int)floor(y);
+    if (ix < 0 || iy < 0 || ix >= width || iy >= height) return;
+    volatile __global float *p = (volatile __global float *)&splat[iy * width + ix];
+    atomic_add_float(p + 0, v.x);
+    atomic_add_float(p + 1, v.y);
+    atomic_add_float(p + 2, v.z);
+}
+
+#endif

@@ -1,0 +1,425 @@
+"""Triangle BVH: binned-SAH build on the host (vectorised numpy), collapsed to a 4-wide BVH for SIMD traversal.
+
+Build
+-----
+1. A binary tree is built top-down *one tree level at a time*: all the nodes of a level are split in the same
+   numpy passes (binning with ``bincount`` / ``ufunc.at`` keyed by ``node * BINS + bin``, prefix/suffix sweeps
+   with ``minimum.accumulate``), so there is no Python loop over triangles or nodes. Nodes with at most
+   ``LEAF_SIZE`` (= 4) triangles become leaves; nodes whose centroids cannot be separated by the bins, and
+   nodes deep enough that the depth budget ``MAX_BINARY_DEPTH`` would otherwise be exceeded, are split at the
+   object median instead.
+2. The binary tree is collapsed into a 4-wide tree: each wide node starts from a binary node's two children
+   and twice replaces its largest-area inner child by that child's two children (greedy SAH collapse), all
+   nodes of a wide level at once. If the resulting traversal stack need exceeds ``STACK_SIZE`` (pathological
+   inputs only) it falls back to the grandchildren collapse, whose depth is bounded by half the binary depth.
+3. Every binary leaf becomes one packet of 4 triangles in SoA float4 form (``BvhTriPacket``), padded by
+   repeating its last triangle; packets are stored in leaf order (``prim_index``).
+
+Device records (mirrored in ``kernels/bvh/bvh_types.h``):
+
+* ``Bvh4Node`` (112 bytes): ``min_x, max_x, min_y, max_y, min_z, max_z`` -- float4 slabs holding the 4
+  children's boxes, lane i = child i; ``child`` (int4): > 0 inner node index, < 0 leaf ``-1 - packet``,
+  0 an empty slot (its box is inverted: +inf / -inf, which the slab test never hits).
+* ``BvhTriPacket`` (160 bytes): ``p0x p0y p0z p1x p1y p1z p2x p2y p2z`` float4 (lane = triangle) and
+  ``prim`` int4, the scene-order triangle index of each lane.
+
+Cache
+-----
+``build_bvh`` stores the arrays in ``<root>/bvh/<sha1>.npz`` where root is ``$PYRENDER_PMC_CACHE`` or
+``~/.cache/pyrender_pmc`` (so ``~/.cache/pyrender_pmc/bvh`` by default); the key hashes the geometry and the
+build parameters. Writes are atomic (temporary file + ``os.replace``); an unreadable or inconsistent file is
+ignored and rebuilt. ``cache_dir=False`` disables the cache.
+"""
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..layout import register
+
+log = logging.getLogger("pyrender_pmc")
+
+BINS = 16
+LEAF_SIZE = 4
+MAX_BINARY_DEPTH = 40
+STACK_SIZE = 64          # must match BVH_STACK_SIZE in kernels/bvh/traverse.h
+BUILD_VERSION = 1        # bump when the build or the layout changes (invalidates the disk cache)
+ENV_CACHE = "PYRENDER_PMC_CACHE"
+
+_f4 = (np.float32, 4)
+_i4 = (np.int32, 4)
+
+BVH4_NODE = register("Bvh4Node", [
+    ("min_x", _f4), ("max_x", _f4), ("min_y", _f4), ("max_y", _f4), ("min_z", _f4), ("max_z", _f4),
+    ("child", _i4)])
+
+BVH_TRI_PACKET = register("BvhTriPacket", [
+    ("p0x", _f4), ("p0y", _f4), ("p0z", _f4), ("p1x", _f4), ("p1y", _f4), ("p1z", _f4),
+    ("p2x", _f4), ("p2y", _f4), ("p2z", _f4), ("prim", _i4)])
+
+_BOX_FIELDS = ("min_x", "max_x", "min_y", "max_y", "min_z", "max_z")
+_TRI_FIELDS = ("p0x", "p0y", "p0z", "p1x", "p1y", "p1z", "p2x", "p2y", "p2z")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# binary binned-SAH build, level by level
+# ----------------------------------------------------------------------------------------------------------
+
+def _half_area(lo, hi):
+    e = np.maximum(hi - lo, 0.0)
+    return e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0]
+
+
+def _build_binary(lo, hi, cen):
+    """Binary tree over triangle boxes. Returns a dict of per-node arrays (BFS order) and the permutation."""
+    T = lo.shape[0]
+    perm = np.arange(T, dtype=np.int64)
+    # per node: start, count, lo, hi, left, right ; nodes of the current level
+    lv_start = np.zeros(1, np.int64)
+    lv_count = np.array([T], np.int64)
+    lv_id = np.zeros(1, np.int64)
+    next_id = 1
+    N_start, N_count, N_lo, N_hi, N_left, N_right, N_id = [], [], [], [], [], [], []
+    depth = 0
+    level = 0
+    while lv_start.size:
+        K = lv_start.size
+        offs = np.zeros(K, np.int64)
+        np.cumsum(lv_count[:-1], out=offs[1:])
+        E = int(lv_count.sum())
+        # element positions in perm of all nodes of this level (ranges are disjoint)
+        pos = np.repeat(lv_start - offs, lv_count) + np.arange(E, dtype=np.int64)
+        p = perm[pos]
+        plo, phi = lo[p], hi[p]
+        nlo = np.minimum.reduceat(plo, offs, axis=0)
+        nhi = np.maximum.reduceat(phi, offs, axis=0)
+        left = np.full(K, -1, np.int64)
+        right = np.full(K, -1, np.int64)
+        split = lv_count > LEAF_SIZE
+        if split.any():
+            # --- restrict to the nodes that are split
+            sk = np.flatnonzero(split)
+            S = sk.size
+            s_count = lv_count[sk]
+            s_offs = np.zeros(S, np.int64)
+            np.cumsum(s_count[:-1], out=s_offs[1:])
+            emask = np.repeat(split, lv_count)
+            sp = p[emask]
+            spos = pos[emask]
+            slo, shi = plo[emask], phi[emask]
+            scen = cen[sp]
+            ES = sp.size
+            nid = np.repeat(np.arange(S, dtype=np.int64), s_count)
+            cmin = np.minimum.reduceat(scen, s_offs, axis=0)
+            cmax = np.maximum.reduceat(scen, s_offs, axis=0)
+            ext = cmax - cmin
+            scale = np.where(ext > 0, BINS / np.where(ext > 0, ext, 1), 0).astype(np.float32)
+            b = ((scen - cmin[nid]) * scale[nid]).astype(np.int64)
+            np.clip(b, 0, BINS - 1, out=b)
+            best_cost = np.full(S, np.inf)
+            best_axis = np.zeros(S, np.int64)
+            best_bin = np.zeros(S, np.int64)
+            for ax in range(3):
+                key = nid * BINS + b[:, ax]
+                cnt = np.bincount(key, minlength=S * BINS).reshape(S, BINS)
+                blo = np.full((3, S * BINS), np.inf, np.float32)
+                bhi = np.full((3, S * BINS), -np.inf, np.float32)
+                for j in range(3):
+                    np.minimum.at(blo[j], key, slo[:, j])
+                    np.maximum.at(bhi[j], key, shi[:, j])
+                blo = blo.T.reshape(S, BINS, 3)
+                bhi = bhi.T.reshape(S, BINS, 3)
+                llo = np.minimum.accumulate(blo, axis=1)[:, :-1]
+                lhi = np.maximum.accumulate(bhi, axis=1)[:, :-1]
+                rlo = np.minimum.accumulate(blo[:, ::-1], axis=1)[:, ::-1][:, 1:]
+                rhi = np.maximum.accumulate(bhi[:, ::-1], axis=1)[:, ::-1][:, 1:]
+                lc = np.cumsum(cnt, axis=1)[:, :-1]
+                rc = s_count[:, None] - lc
+                cost = _half_area(llo, lhi) * lc + _half_area(rlo, rhi) * rc
+                cost = np.where((lc > 0) & (rc > 0), cost, np.inf)
+                j = np.argmin(cost, axis=1)
+                c = cost[np.arange(S), j]
+                better = c < best_cost
+                best_cost = np.where(better, c, best_cost)
+                best_axis = np.where(better, ax, best_axis)
+                best_bin = np.where(better, j, best_bin)
+            # median fallback: no valid binned split, or the depth budget needs halving from here on
+            need = np.ceil(np.log2(np.maximum(s_count / LEAF_SIZE, 1.0)))
+            median = ~np.isfinite(best_cost) | (level + 1 + need >= MAX_BINARY_DEPTH)
+            local = np.arange(ES, dtype=np.int64) - s_offs[nid]
+            goes_left = b[np.arange(ES), best_axis[nid]] <= best_bin[nid]
+            half = s_count // 2
+            goes_left = np.where(median[nid], local < half[nid], goes_left)
+            cl = np.cumsum(goes_left)
+            base = np.zeros(S, np.int64)
+            base[1:] = cl[s_offs[1:] - 1]
+            rank_l = cl - base[nid] - 1
+            n_left = cl[s_offs + s_count - 1] - base
+            new_local = np.where(goes_left, rank_l, n_left[nid] + (local - rank_l - 1))
+            s_start = lv_start[sk]
+            perm[s_start[nid] + new_local] = sp
+            ids_l = next_id + 2 * np.arange(S, dtype=np.int64)
+            left[sk] = ids_l
+            right[sk] = ids_l + 1
+            next_id += 2 * S
+            ch_start = np.stack([s_start, s_start + n_left], 1).ravel()
+            ch_count = np.stack([n_left, s_count - n_left], 1).ravel()
+            ch_id = np.stack([ids_l, ids_l + 1], 1).ravel()
+            del spos
+        else:
+            ch_start = ch_count = ch_id = np.zeros(0, np.int64)
+        N_start.append(lv_start); N_count.append(lv_count); N_lo.append(nlo); N_hi.append(nhi)
+        N_left.append(left); N_right.append(right); N_id.append(lv_id)
+        depth = level
+        level += 1
+        lv_start, lv_count, lv_id = ch_start, ch_count, ch_id
+    ids = np.concatenate(N_id)
+    order = np.argsort(ids)
+    nodes = {k: np.concatenate(v)[order] for k, v in
+             (("start", N_start), ("count", N_count), ("lo", N_lo), ("hi", N_hi),
+              ("left", N_left), ("right", N_right))}
+    return nodes, perm, depth + 1
+
+
+# ----------------------------------------------------------------------------------------------------------
+# collapse to a 4-wide tree
+# ----------------------------------------------------------------------------------------------------------
+
+def _collapse(bn, greedy=True):
+    """4-wide nodes from binary nodes ``bn``. Returns (child slots (W,4) of binary ids or -1, wide depth,
+    stack need)."""
+    left, right = bn["left"], bn["right"]
+    area = _half_area(bn["lo"], bn["hi"])
+    inner = left >= 0
+    frontier = np.zeros(1, np.int64)
+    all_slots = []
+    all_need = []
+    need_f = np.zeros(1, np.int64)
+    wdepth = 0
+    while frontier.size:
+        F = frontier.size
+        rows = np.arange(F)
+        slots = np.full((F, 4), -1, np.int64)
+        if inner[frontier].all():
+            slots[:, 0] = left[frontier]
+            slots[:, 1] = right[frontier]
+            ns = np.full(F, 2, np.int64)
+        else:  # only the root can be a leaf (<= LEAF_SIZE triangles)
+            slots[:, 0] = frontier
+            ns = np.ones(F, np.int64)
+        for it in range(2):
+            valid = slots >= 0
+            is_in = np.zeros_like(valid)
+            is_in[valid] = inner[slots[valid]]
+            if greedy:
+                score = np.where(is_in, area[np.maximum(slots, 0)], -1.0)
+                j = np.argmax(score, axis=1)
+                ok = score[rows, j] >= 0
+                js = [(j, ok)]
+            else:  # grandchildren: expand the original two children
+                js = [(np.full(F, c), is_in[:, c]) for c in (0, 1)] if it == 0 else []
+            for j, ok in js:
+                r = rows[ok]
+                c = slots[r, j[ok]]
+                slots[r, j[ok]] = left[c]
+                slots[r, ns[ok]] = right[c]
+                ns = ns + ok
+        all_slots.append(slots)
+        all_need.append(need_f)
+        valid = slots >= 0
+        is_in = np.zeros_like(valid)
+        is_in[valid] = inner[slots[valid]]
+        nxt = slots[is_in]
+        need_f = np.repeat(need_f + ns - 1, is_in.sum(1))
+        frontier = nxt
+        wdepth += 1
+    slots = np.concatenate(all_slots)
+    need = int(np.concatenate(all_need).max() + 3) if slots.size else 1
+    return slots, wdepth, need
+
+
+# ----------------------------------------------------------------------------------------------------------
+
+class BVH:
+    """A built 4-wide BVH: ``nodes`` (Bvh4Node records), ``tris`` (BvhTriPacket records), ``prim_index``."""
+
+    def __init__(self, nodes, tris, prim_index, n_triangles, depth, build_seconds=0.0, from_cache=False,
+                 stack_need=1):
+        self.nodes = nodes
+        self.tris = tris
+        self.prim_index = prim_index
+        self.n_triangles = int(n_triangles)
+        self.depth = int(depth)
+        self.build_seconds = float(build_seconds)
+        self.from_cache = bool(from_cache)
+        self.stack_need = int(stack_need)
+        self._buffers = {}
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.nodes.shape[0])
+
+    @property
+    def n_packets(self) -> int:
+        return int(self.tris.shape[0])
+
+    def buffers(self, ctx):
+        """(nodes_buf, tris_buf) read-only pyopencl Buffers on ``ctx`` (cached), in BVH_ARGS order."""
+        key = id(ctx.context)
+        bufs = self._buffers.get(key)
+        if bufs is None or bufs[0] is not ctx.context:
+            import pyopencl as cl
+            mf = cl.mem_flags
+            nb = cl.Buffer(ctx.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=self.nodes)
+            tb = cl.Buffer(ctx.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=self.tris)
+            bufs = (ctx.context, nb, tb)
+            self._buffers[key] = bufs
+        return bufs[1], bufs[2]
+
+    def __repr__(self):
+        return (f"BVH({self.n_triangles} triangles, {self.n_nodes} nodes, {self.n_packets} packets, "
+                f"depth {self.depth}, built in {self.build_seconds:.2f} s{', cached' if self.from_cache else ''})")
+
+
+def _empty_node():
+    n = np.zeros(1, BVH4_NODE)
+    for f in _BOX_FIELDS:
+        n[f] = np.inf if f.startswith("min") else -np.inf
+    return n
+
+
+def _build_arrays(pos):
+    T = pos.shape[0]
+    if T == 0:
+        tris = np.zeros(1, BVH_TRI_PACKET)
+        tris["prim"] = -1
+        return _empty_node(), tris, np.zeros(0, np.int32), 1, 1
+    lo = pos.min(axis=1)
+    hi = pos.max(axis=1)
+    cen = 0.5 * (lo + hi)
+    bn, perm, bdepth = _build_binary(lo, hi, cen)
+    slots, wdepth, need = _collapse(bn, greedy=True)
+    if need > STACK_SIZE:
+        log.info("bvh: greedy collapse needs a stack of %d > %d; using the grandchildren collapse", need, STACK_SIZE)
+        slots, wdepth, need = _collapse(bn, greedy=False)
+        if need > STACK_SIZE:
+            raise RuntimeError(f"bvh: traversal stack need {need} exceeds BVH_STACK_SIZE {STACK_SIZE}")
+    W = slots.shape[0]
+    inner = bn["left"] >= 0
+    # leaf packets in leaf (perm) order
+    leaf_ids = np.flatnonzero(~inner)
+    leaf_ids = leaf_ids[np.argsort(bn["start"][leaf_ids], kind="stable")]
+    packet_of = np.full(inner.size, -1, np.int64)
+    packet_of[leaf_ids] = np.arange(leaf_ids.size)
+    # wide node ids: BFS order of inner slots (matches the frontier order used in _collapse)
+    valid = slots >= 0
+    is_in = np.zeros_like(valid)
+    is_in[valid] = inner[slots[valid]]
+    wide_of = np.full(inner.size, -1, np.int64)
+    wide_of[slots[is_in]] = 1 + np.arange(int(is_in.sum()))
+    assert int(is_in.sum()) == W - 1
+    child = np.zeros((W, 4), np.int64)
+    sv = np.maximum(slots, 0)
+    child = np.where(is_in, wide_of[sv], np.where(valid, -1 - packet_of[sv], 0))
+    nodes = np.zeros(W, BVH4_NODE)
+    blo = np.where(valid[..., None], bn["lo"][sv], np.inf).astype(np.float32)
+    bhi = np.where(valid[..., None], bn["hi"][sv], -np.inf).astype(np.float32)
+    for a in range(3):
+        nodes[_BOX_FIELDS[2 * a]] = blo[..., a]
+        nodes[_BOX_FIELDS[2 * a + 1]] = bhi[..., a]
+    nodes["child"] = child.astype(np.int32)
+    # packets: lane k of leaf = perm[start + min(k, count - 1)]
+    P = leaf_ids.size
+    st = bn["start"][leaf_ids]
+    ct = bn["count"][leaf_ids]
+    lane = np.minimum(np.arange(4)[None, :], ct[:, None] - 1)
+    prim = perm[st[:, None] + lane]                       # (P, 4) scene-order ids
+    tris = np.zeros(P, BVH_TRI_PACKET)
+    pv = pos[prim]                                        # (P, 4, 3 vertices, 3 axes)
+    for v in range(3):
+        for a in range(3):
+            tris[_TRI_FIELDS[3 * v + a]] = pv[:, :, v, a]
+    tris["prim"] = prim.astype(np.int32)
+    return nodes, tris, perm.astype(np.int32), wdepth, need
+
+
+def _cache_root(cache_dir):
+    if cache_dir is False or cache_dir == "":
+        return None
+    if cache_dir is None:
+        root = os.environ.get(ENV_CACHE)
+        root = Path(root).expanduser() if root else Path.home() / ".cache" / "pyrender_pmc"
+        return root / "bvh"
+    return Path(cache_dir).expanduser()
+
+
+def geometry_key(pos: np.ndarray) -> str:
+    h = hashlib.sha1()
+    h.update(f"bvh4-v{BUILD_VERSION}-bins{BINS}-leaf{LEAF_SIZE}-depth{MAX_BINARY_DEPTH}-{pos.shape}".encode())
+    h.update(np.ascontiguousarray(pos).tobytes())
+    return h.hexdigest()
+
+
+def _load_cache(path: Path, T: int):
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            nodes = np.ascontiguousarray(z["nodes"]).view(BVH4_NODE).reshape(-1)
+            tris = np.ascontiguousarray(z["tris"]).view(BVH_TRI_PACKET).reshape(-1)
+            prim_index = z["prim_index"].astype(np.int32)
+            meta = z["meta"].astype(np.int64)
+        if prim_index.shape != (T,) or meta.shape != (3,) or meta[0] != T or nodes.size < 1 or tris.size < 1:
+            raise ValueError("inconsistent cache file")
+        ch = nodes["child"]
+        if ch.max() >= nodes.size or (-1 - ch.min()) >= tris.size:
+            raise ValueError("child index out of range")
+        return nodes, tris, prim_index, int(meta[1]), int(meta[2])
+    except Exception as e:  # corrupted / truncated / foreign file: rebuild
+        log.warning("bvh: ignoring unreadable cache file %s (%s)", path, e)
+        return None
+
+
+def _save_cache(path: Path, nodes, tris, prim_index, T, depth, need):
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, nodes=nodes.view(np.uint8).reshape(nodes.size, -1),
+                         tris=tris.view(np.uint8).reshape(tris.size, -1), prim_index=prim_index,
+                         meta=np.array([T, depth, need], np.int64))
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+    except OSError as e:
+        log.warning("bvh: could not write cache file %s (%s)", path, e)
+
+
+def build_bvh(positions, cache_dir=None) -> BVH:
+    """Build (or load from the disk cache) the 4-wide BVH of triangles ``positions`` (T, 3, 3) float32,
+    in scene order. ``cache_dir``: None = default location, False = no cache, else a directory."""
+    t0 = time.perf_counter()
+    pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float32).reshape(-1, 3, 3))
+    T = pos.shape[0]
+    root = _cache_root(cache_dir)
+    path = root / f"{geometry_key(pos)}.npz" if root is not None else None
+    if path is not None and path.exists():
+        got = _load_cache(path, T)
+        if got is not None:
+            nodes, tris, prim_index, depth, need = got
+            return BVH(nodes, tris, prim_index, T, depth, time.perf_counter() - t0, True, need)
+    nodes, tris, prim_index, depth, need = _build_arrays(pos)
+    dt = time.perf_counter() - t0
+    if path is not None:
+        _save_cache(path, nodes, tris, prim_index, T, depth, need)
+    log.debug("bvh: %d triangles -> %d nodes, depth %d, in %.2f s", T, nodes.size, depth, dt)
+    return BVH(nodes, tris, prim_index, T, depth, dt, False, need)

@@ -1,0 +1,133 @@
+"""The public render entry point."""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .device import get_context
+from .errors import PyrenderPMCError
+from .scene.device import DeviceScene
+
+log = logging.getLogger("pyrender_pmc")
+
+METHODS = ("pt",)
+
+
+@dataclass
+class RenderResult:
+    image: np.ndarray          # HxWx3 float32, linear RGB (mean radiance per pixel)
+    variance: np.ndarray       # HxWx3 float32, variance of the per-pixel mean (from the second moment)
+    stats: dict = field(default_factory=dict)
+    interrupted: bool = False
+
+    def save(self, path, exposure: float = 0.0):
+        """Write ``image`` to ``path`` (.exr linear or .png sRGB)."""
+        from .imageio import write_image
+        return write_image(path, self.image, exposure=exposure)
+
+
+def _progress(total_spp, time_budget, show):
+    if not show:
+        return None
+    from tqdm import tqdm
+    if time_budget is not None:
+        return tqdm(total=round(float(time_budget), 1), unit="s", desc="render",
+                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}{postfix}]")
+    return tqdm(total=total_spp, unit="spp", desc="render")
+
+
+def render(scene, method: str = "pt", spp: int | None = None, time: float | None = None,
+           resolution=None, device=None, seed: int = 0, max_segments: int | None = None,
+           rr_start: int | None = None, progress: bool = False, batch_seconds: float = 0.25) -> RenderResult:
+    """Render a scene.
+
+    ``scene``: a :class:`~pyrender_pmc.scene.types.Scene`, or a path / dict for :func:`load_scene`.
+    ``spp`` samples per pixel, or ``time`` seconds (whichever is given; default 16 spp).
+    ``resolution`` (w, h) overrides the camera's. ``device``: see :mod:`pyrender_pmc.device`.
+    Ctrl-C stops the render and returns what was rendered so far (``result.interrupted``).
+    """
+    import time as _time
+    from .scene.loader import load_scene
+    from .scene.types import Scene
+    from .integrators.path import PathTracer
+
+    if method not in METHODS:
+        raise PyrenderPMCError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    if spp is not None and time is not None:
+        raise PyrenderPMCError("give either spp or time, not both")
+    if spp is None and time is None:
+        spp = 16
+    if spp is not None and int(spp) <= 0:
+        raise PyrenderPMCError(f"spp must be positive, got {spp}")
+    t_setup = _time.perf_counter()
+    ctx = get_context(device)
+    ds = DeviceScene(scene, ctx, resolution=resolution, max_segments=max_segments, rr_start=rr_start)
+    t_upload = _time.perf_counter() - t_setup
+    t0 = _time.perf_counter()
+    pt = PathTracer(ds, seed=seed)
+    t_build = _time.perf_counter() - t0
+    bar = _progress(spp, time, progress)
+    interrupted = False
+    n_pix = ds.width * ds.height
+    t_start = _time.perf_counter()
+    batch = 1
+    try:
+        while True:
+            if spp is not None:
+                remaining = int(spp) - pt.samples_per_pixel
+                if remaining <= 0:
+                    break
+                k = min(batch, remaining)
+            else:
+                left = float(time) - (_time.perf_counter() - t_start)
+                if left <= 0 and pt.samples_per_pixel > 0:
+                    break
+                k = batch
+            dt = pt.run(k)
+            # aim each launch at ~batch_seconds so progress and Ctrl-C stay responsive
+            per = dt / k
+            batch = max(1, min(int(batch_seconds / max(per, 1e-9)), 4 * batch))
+            if spp is None:
+                left = float(time) - (_time.perf_counter() - t_start)
+                batch = max(1, min(batch, int(left / max(per, 1e-9)) if left > 0 else 1))
+            if bar is not None:
+                elapsed = _time.perf_counter() - t_start
+                rate = pt.samples_per_pixel * n_pix / max(elapsed, 1e-9)
+                bar.set_postfix_str(f"{rate / 1e6:.2f} Msamples/s, {pt.samples_per_pixel} spp", refresh=False)
+                if spp is not None:
+                    bar.update(k)
+                else:
+                    bar.n = min(round(elapsed, 1), bar.total)
+                    bar.refresh()
+    except KeyboardInterrupt:
+        interrupted = True
+        log.warning("interrupted: keeping %d spp", pt.samples_per_pixel)
+    finally:
+        if bar is not None:
+            bar.close()
+    render_seconds = _time.perf_counter() - t_start
+    if pt.samples_per_pixel == 0:
+        raise PyrenderPMCError("interrupted before the first sample")
+    mean, var, nonfinite, rays = pt.read()
+    if nonfinite:
+        log.warning("%d samples were not finite (NaN/inf) and were dropped as zero", nonfinite)
+    samples = pt.samples_per_pixel * n_pix
+    stats = {
+        "method": method,
+        "device": ctx.info.label,
+        "resolution": (ds.width, ds.height),
+        "spp": pt.samples_per_pixel,
+        "samples": samples,
+        "rays": rays,
+        "nonfinite_samples": nonfinite,
+        "seconds": {"scene_upload_and_bvh": t_upload, "bvh": ds.bvh_seconds, "kernel_build": t_build,
+                    "render": render_seconds, "kernels": pt.seconds},
+        "samples_per_second": samples / max(pt.seconds, 1e-12),
+        "rays_per_second": rays / max(pt.seconds, 1e-12),
+        "seed": seed,
+    }
+    return RenderResult(image=mean, variance=var, stats=stats, interrupted=interrupted)

@@ -1,0 +1,127 @@
+"""Command line: ``pyrender-pmc render | devices | info``."""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from .errors import PyrenderPMCError
+
+
+def default_scene() -> Path:
+    from .resources import scene_dir
+    return scene_dir() / "cornell-box" / "cornell-box.json"
+
+
+def _resolution(s: str):
+    try:
+        w, h = s.lower().split("x")
+        return int(w), int(h)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"resolution must be WxH, e.g. 512x512 (got {s!r})")
+
+
+def _outputs(out: str):
+    """-o cbox -> cbox.exr and cbox.png; -o cbox.exr -> cbox.exr and cbox.png; -o x.png -> x.png and x.exr."""
+    p = Path(out)
+    if p.suffix.lower() in (".exr", ".png"):
+        base = p.with_suffix("")
+    else:
+        base = p
+    return base.with_suffix(".exr"), base.with_suffix(".png")
+
+
+def cmd_render(a) -> int:
+    from .api import render
+    from .scene.loader import load_scene
+    scene_path = a.scene or default_scene()
+    scene = load_scene(scene_path)
+    res = render(scene, method=a.method, spp=a.spp if a.time is None else None, time=a.time,
+                 resolution=a.resolution, device=a.device, seed=a.seed, max_segments=a.max_segments,
+                 progress=not a.quiet)
+    exr, png = _outputs(a.output)
+    exr.parent.mkdir(parents=True, exist_ok=True)
+    res.save(exr)
+    res.save(png, exposure=a.exposure)
+    st = res.stats
+    msg = (f"{'interrupted: ' if res.interrupted else ''}wrote {exr} and {png}: {st['resolution'][0]}x"
+           f"{st['resolution'][1]}, {st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
+           f"{st['rays_per_second'] / 1e6:.2f} Mrays/s on {st['device']}")
+    print(msg)
+    return 130 if res.interrupted else 0
+
+
+def cmd_devices(a) -> int:
+    from .device import devices, select_device
+    devs = devices()
+    default = select_device()
+    for d in devs:
+        mark = "*" if d == default else " "
+        print(f"{mark} {d.label}  compute units: {d.compute_units}")
+    print("(* = default; override with --device P:D, 'cpu', 'gpu', a name substring, or PYRENDER_PMC_DEVICE)")
+    return 0
+
+
+def cmd_info(a) -> int:
+    import numpy as np
+    from .accel.bvh import build_bvh
+    from .scene.loader import load_scene
+    scene = load_scene(a.scene or default_scene())
+    bvh = build_bvh(scene.positions)
+    c = scene.camera
+    print(f"scene: {scene.source}")
+    print(f"triangles: {scene.n_triangles}  analytic spheres: {scene.n_spheres}  materials: {len(scene.materials)}")
+    print(f"BVH: {bvh.n_nodes} nodes, depth {bvh.depth}, {'from cache' if bvh.from_cache else f'built in {bvh.build_seconds:.2f} s'}")
+    n_l = scene.n_lights
+    lum = scene.tri_emission.max(axis=1)
+    print(f"lights: {n_l} emitting triangles" + (f", max radiance {float(lum.max()):.3g}" if n_l else ""))
+    for s in scene.shapes:
+        print(f"  shape {s.name}: {s.kind}, {s.n_triangles} triangles, material {s.material}"
+              + (", emitter" if s.emitter else "") + (f", {s.source}" if s.source else ""))
+    for m in scene.materials:
+        print(f"  material {m.name}: type {m.type}, {'S (specular)' if m.specular else 'D'}")
+    print(f"camera: origin {np.round(c.origin, 3).tolist()} target {np.round(c.target, 3).tolist()} "
+          f"up {np.round(c.up, 3).tolist()} fov {c.fov}° {c.width}x{c.height}")
+    print(f"integrator: max_segments {scene.max_segments}, rr_start {scene.rr_start}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pyrender-pmc", description="OpenCL physically based renderer (PMC-ER-E research)")
+    p.add_argument("-v", "--verbose", action="store_true", help="log device choice and kernel builds")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("render", help="render a scene (default: the bundled Cornell box)")
+    r.add_argument("scene", nargs="?", help="scene file (.json); default: bundled cornell-box")
+    r.add_argument("-o", "--output", default="render", help="output name: writes NAME.exr (linear) and NAME.png (sRGB)")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--spp", type=int, default=64, help="samples per pixel (default 64)")
+    g.add_argument("--time", type=float, default=None, help="render for this many seconds instead")
+    r.add_argument("--resolution", type=_resolution, default=None, help="WxH, overrides the scene's camera")
+    r.add_argument("--device", default=None, help="OpenCL device: P:D, cpu, gpu or a name substring")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--method", default="pt", choices=["pt"])
+    r.add_argument("--max-segments", type=int, default=None, help="maximum path length in segments (default: scene's, 32)")
+    r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_render)
+    d = sub.add_parser("devices", help="list OpenCL devices")
+    d.set_defaults(func=cmd_devices)
+    i = sub.add_parser("info", help="scene statistics: triangles, BVH, lights, camera")
+    i.add_argument("scene", nargs="?")
+    i.set_defaults(func=cmd_info)
+    return p
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if a.verbose else logging.WARNING, format="%(message)s")
+    try:
+        return a.func(a)
+    except PyrenderPMCError as e:
+        print(f"pyrender-pmc: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

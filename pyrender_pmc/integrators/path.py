@@ -1,0 +1,66 @@
+"""Driver of the path tracer (kernels/integrators/pt.cl): launches, film read-back, statistics."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..program import get_program
+
+
+class PathTracer:
+    """Accumulates path-traced samples for every pixel on the device.
+
+    The film keeps, per pixel and channel, the sum and the sum of squares of the per-sample
+    radiance estimates (the second moment the variance-driven pixel pool needs), so
+    ``mean = sum / n`` and ``var(mean) = (sum2 / n - mean^2) / (n - 1)``.
+    """
+
+    def __init__(self, dscene, seed: int = 0):
+        import pyopencl as cl
+        self.ds = dscene
+        self.ctx = dscene.ctx
+        self.seed = int(seed) & 0xFFFFFFFF
+        self.prg = get_program(self.ctx, "integrators/pt.cl")
+        self.kernel = self.prg.kernel("pt_render")
+        n = self.ds.width * self.ds.height
+        self.n_pixels = n
+        mf = cl.mem_flags
+        self.film_sum = cl.Buffer(self.ctx.context, mf.READ_WRITE, n * 16)
+        self.film_sum2 = cl.Buffer(self.ctx.context, mf.READ_WRITE, n * 16)
+        self.ray_count = cl.Buffer(self.ctx.context, mf.READ_WRITE, n * 4)
+        for b in (self.film_sum, self.film_sum2, self.ray_count):
+            cl.enqueue_fill_buffer(self.ctx.queue, b, np.uint32(0), 0, b.size)
+        self.samples_per_pixel = 0
+        self.seconds = 0.0
+        self._scene_args = self.ds.args()
+
+    def run(self, spp: int) -> float:
+        """Add ``spp`` samples per pixel (one launch); returns the launch's seconds."""
+        t0 = time.perf_counter()
+        self.kernel(self.ctx.queue, (self.n_pixels,), None, *self._scene_args,
+                    np.uint32(self.seed), np.uint32(self.samples_per_pixel), np.int32(spp),
+                    self.film_sum, self.film_sum2, self.ray_count)
+        self.ctx.queue.finish()
+        dt = time.perf_counter() - t0
+        self.samples_per_pixel += spp
+        self.seconds += dt
+        return dt
+
+    def read(self):
+        """(mean image HxWx3, variance of the mean HxWx3, non-finite sample count, rays traced)."""
+        import pyopencl as cl
+        n = self.n_pixels
+        s = np.empty((n, 4), np.float32)
+        s2 = np.empty((n, 4), np.float32)
+        rc = np.empty(n, np.uint32)
+        cl.enqueue_copy(self.ctx.queue, s, self.film_sum)
+        cl.enqueue_copy(self.ctx.queue, s2, self.film_sum2)
+        cl.enqueue_copy(self.ctx.queue, rc, self.ray_count)
+        N = max(self.samples_per_pixel, 1)
+        mean = s[:, :3] / N
+        m2 = s2[:, :3] / N
+        var = np.maximum(m2 - mean * mean, 0) / max(N - 1, 1)
+        shape = (self.ds.height, self.ds.width, 3)
+        return (mean.reshape(shape).astype(np.float32), var.reshape(shape).astype(np.float32),
+                int(s[:, 3].sum()), int(rc.astype(np.uint64).sum()))

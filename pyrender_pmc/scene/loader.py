@@ -1,0 +1,347 @@
+"""The JSON scene format (docs/scene-format.md): a file or a dict -> `Scene`.
+
+    scene = load_scene("scenes/cornell-box/cornell-box.json")
+    scene = load_scene({"camera": {...}, "materials": {...}, "shapes": [...]})
+
+Every invalid input raises SceneError naming the file ("<dict>" for a dict) and the field.
+Nothing is cached: each call reads the files again.
+"""
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SceneError
+from .types import (CameraDesc, MaterialDesc, Scene, ShapeInfo, MAT_CONDUCTOR, MAT_DIELECTRIC,
+                    MAT_DIFFUSE, MAT_MIRROR, MAT_NULL_BSDF)
+from .validate import Ctx, check_keys, number, integer, boolean, string, vector, color
+from . import shapes as _shapes
+from . import mesh as _mesh
+from .transform import parse_transform, apply_to_triangles, apply_points, similarity_scale
+
+TOP_KEYS = ("camera", "materials", "shapes", "integrator", "asset_paths", "description")
+CAMERA_KEYS = ("origin", "target", "up", "fov", "resolution")
+INTEGRATOR_KEYS = ("max_segments", "rr_start")
+
+# Named interior/exterior IORs (the Mitsuba 3 table).
+IOR_PRESETS = {
+    "vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277,
+    "carbon dioxide": 1.00045, "water": 1.3330, "acetone": 1.36, "ethanol": 1.361,
+    "carbon tetrachloride": 1.461, "glycerol": 1.4729, "benzene": 1.501, "silicone oil": 1.52045,
+    "bromine": 1.661, "water ice": 1.31, "fused quartz": 1.458, "pyrex": 1.470,
+    "acrylic glass": 1.49, "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544,
+    "amber": 1.55, "pet": 1.5750, "diamond": 2.419,
+}
+
+# RGB complex IOR of common metals (eta, k), as used by pbrt-v3 / Mitsuba RGB modes.
+CONDUCTOR_PRESETS = {
+    "Au": ((0.143119, 0.374957, 1.44248), (3.98316, 2.38572, 1.60322)),
+    "Ag": ((0.155265, 0.116723, 0.138342), (4.82835, 3.12225, 2.14696)),
+    "Cu": ((0.200438, 0.924033, 1.10221), (3.91295, 2.45285, 2.14219)),
+    "Al": ((1.65746, 0.880369, 0.521229), (9.22387, 6.26952, 4.837)),
+}
+
+MATERIAL_KEYS = {
+    "diffuse": (("reflectance",), ()),
+    "mirror": ((), ("reflectance",)),
+    "dielectric": ((), ("int_ior", "ext_ior", "tint")),
+    "conductor": ((), ("roughness", "alpha", "eta", "k", "material", "tint")),
+    "null": ((), ()),
+}
+
+
+# --------------------------------------------------------------------------------------------- input
+
+def _no_duplicates(pairs):
+    d = {}
+    for k, v in pairs:
+        if k in d:
+            raise ValueError(f"duplicate key '{k}'")
+        d[k] = v
+    return d
+
+
+def _read_json(path: Path, label: str) -> dict:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError("scene file not found", file=label) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise SceneError(f"cannot read scene file: {e}", file=label) from None
+    try:
+        return json.loads(text, object_pairs_hook=_no_duplicates)
+    except json.JSONDecodeError as e:
+        raise SceneError(f"invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}", file=label) from None
+    except ValueError as e:      # duplicate key
+        raise SceneError(f"invalid scene: {e} (a repeated key would silently override the first)",
+                         file=label) from None
+
+
+def load_scene(path_or_dict, assets=None) -> Scene:
+    """Load a scene description (a .json path or a dict of the same structure).
+
+    assets: a folder or a list of folders searched for mesh files after $PYRENDER_PMC_ASSETS and
+    before the scene's own 'asset_paths' (see docs/scene-format.md, "Asset search path").
+    """
+    if isinstance(path_or_dict, dict):
+        data, label, scene_dir, source = path_or_dict, "<dict>", Path.cwd(), None
+    elif isinstance(path_or_dict, (str, os.PathLike)):
+        path = Path(path_or_dict)
+        label = str(path_or_dict)
+        data = _read_json(path, label)
+        scene_dir, source = path.parent if str(path.parent) else Path("."), str(path)
+    else:
+        raise TypeError(f"load_scene: expected a path or a dict, got {type(path_or_dict).__name__}")
+    return _build(Ctx(label), data, scene_dir, source, assets)
+
+
+# ------------------------------------------------------------------------------------------- parts
+
+def _camera(ctx: Ctx, c) -> CameraDesc:
+    check_keys(ctx, c, "camera", CAMERA_KEYS, required=("origin", "target", "fov", "resolution"))
+    origin = vector(ctx, c["origin"], "camera.origin")
+    target = vector(ctx, c["target"], "camera.target")
+    up = vector(ctx, c["up"], "camera.up") if "up" in c else np.array([0.0, 1.0, 0.0])
+    fov = number(ctx, c["fov"], "camera.fov", lo=0.0, hi=180.0, lo_open=True, hi_open=True)
+    res = c["resolution"]
+    if not isinstance(res, list) or len(res) != 2:
+        raise ctx.error(f"expected [width, height], got {res!r}", "camera.resolution")
+    w = integer(ctx, res[0], "camera.resolution[0]")
+    h = integer(ctx, res[1], "camera.resolution[1]")
+    if w <= 0 or h <= 0:
+        raise ctx.error(f"image size must be positive, got {w}x{h}", "camera.resolution")
+    fwd = target - origin
+    if np.linalg.norm(fwd) == 0:
+        raise ctx.error("target equals origin: the view direction is undefined", "camera.target")
+    if np.linalg.norm(up) == 0 or np.linalg.norm(np.cross(fwd, up)) <= 1e-9 * np.linalg.norm(fwd) * np.linalg.norm(up):
+        raise ctx.error("'up' is zero or parallel to the view direction (target - origin)", "camera.up")
+    return CameraDesc(origin=origin, target=target, up=up, fov=fov, width=w, height=h)
+
+
+def _ior(ctx: Ctx, x, field: str) -> float:
+    if isinstance(x, str):
+        if x.lower() not in IOR_PRESETS:
+            raise ctx.error(f"unknown IOR name '{x}' (known: {', '.join(IOR_PRESETS)})", field)
+        return IOR_PRESETS[x.lower()]
+    return number(ctx, x, field, lo=0.0, lo_open=True)
+
+
+def _material(ctx: Ctx, name, m) -> MaterialDesc:
+    f = f"materials.{name}"
+    if not isinstance(m, dict):
+        raise ctx.error(f"expected an object with a 'type', got {m!r}", f)
+    if "type" not in m:
+        raise ctx.error(f"required field is missing (one of: {', '.join(MATERIAL_KEYS)})", f + ".type")
+    t = m["type"]
+    if t not in MATERIAL_KEYS:
+        raise ctx.error(f"unknown material type {t!r} (known: {', '.join(MATERIAL_KEYS)})", f + ".type")
+    req, opt = MATERIAL_KEYS[t]
+    check_keys(ctx, m, f, ("type",) + req + opt, required=req)
+    if t == "diffuse":
+        return MaterialDesc(name, MAT_DIFFUSE, albedo=color(ctx, m["reflectance"], f + ".reflectance", 0.0, 1.0))
+    if t == "mirror":
+        alb = color(ctx, m["reflectance"], f + ".reflectance", 0.0, 1.0) if "reflectance" in m else (1.0, 1.0, 1.0)
+        return MaterialDesc(name, MAT_MIRROR, albedo=alb)
+    if t == "null":
+        return MaterialDesc(name, MAT_NULL_BSDF)
+    tint = color(ctx, m["tint"], f + ".tint", 0.0, 1.0) if "tint" in m else (1.0, 1.0, 1.0)
+    if t == "dielectric":
+        int_ior = _ior(ctx, m["int_ior"], f + ".int_ior") if "int_ior" in m else 1.5
+        ext_ior = _ior(ctx, m["ext_ior"], f + ".ext_ior") if "ext_ior" in m else 1.0
+        if int_ior == ext_ior:
+            raise ctx.error(f"int_ior equals ext_ior ({int_ior:g}): the interface would be invisible",
+                            f + ".int_ior")
+        return MaterialDesc(name, MAT_DIELECTRIC, albedo=tint, ior=int_ior / ext_ior)
+    # conductor
+    if ("roughness" in m) == ("alpha" in m):
+        raise ctx.error("give exactly one of 'roughness' (alpha = roughness^2) or 'alpha' (GGX alpha)",
+                        f + (".alpha" if "alpha" in m else ".roughness"))
+    if "roughness" in m:
+        r = number(ctx, m["roughness"], f + ".roughness", lo=0.0, hi=1.0, lo_open=True)
+        alpha = r * r
+    else:
+        alpha = number(ctx, m["alpha"], f + ".alpha", lo=0.0, hi=1.0, lo_open=True)
+    if "material" in m:
+        if "eta" in m or "k" in m:
+            raise ctx.error("give either 'material' (a preset) or 'eta' and 'k', not both", f + ".material")
+        preset = m["material"]
+        if preset not in CONDUCTOR_PRESETS:
+            raise ctx.error(f"unknown conductor preset {preset!r} (known: {', '.join(CONDUCTOR_PRESETS)})",
+                            f + ".material")
+        eta, k = CONDUCTOR_PRESETS[preset]
+    else:
+        for key in ("eta", "k"):
+            if key not in m:
+                raise ctx.error("required field is missing (or give 'material': one of "
+                                f"{', '.join(CONDUCTOR_PRESETS)})", f"{f}.{key}")
+        eta = color(ctx, m["eta"], f + ".eta", lo=0.0)
+        k = color(ctx, m["k"], f + ".k", lo=0.0)
+        if min(eta) <= 0:
+            raise ctx.error(f"eta must be > 0, got {list(eta)}", f + ".eta")
+    return MaterialDesc(name, MAT_CONDUCTOR, albedo=tint, alpha=alpha, eta=tuple(eta), k=tuple(k))
+
+
+def _integrator(ctx: Ctx, d):
+    check_keys(ctx, d, "integrator", INTEGRATOR_KEYS)
+    max_seg = integer(ctx, d.get("max_segments", 32), "integrator.max_segments", lo=1)
+    rr = integer(ctx, d.get("rr_start", 5), "integrator.rr_start", lo=0)
+    return max_seg, rr
+
+
+def _drop_degenerate(p32: np.ndarray):
+    """Mask of the triangles that keep a non-zero area in float32 (what the renderer sees).
+    Tolerance: twice the area <= 1e-12 * (bbox diagonal)^2, or the corners are collinear up to
+    float32 rounding (|e1 x e2| <= 4 eps32 |e1| |e2|)."""
+    p = p32.astype(np.float64)
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    c = np.linalg.norm(np.cross(e1, e2), axis=1)
+    flat = p.reshape(-1, 3)
+    diag2 = float(np.sum((flat.max(axis=0) - flat.min(axis=0)) ** 2)) if len(flat) else 0.0
+    tol = np.maximum(1e-12 * diag2, 4 * np.finfo(np.float32).eps
+                     * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1))
+    return c > tol
+
+
+def _clean_normals(n: np.ndarray) -> np.ndarray:
+    """Normalise shading normals; a triangle with any zero/non-finite corner normal gets an all-zero
+    row (= use the geometric normal)."""
+    length = np.linalg.norm(n, axis=2, keepdims=True)
+    ok = np.isfinite(length) & (length > 1e-20)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = n / np.where(ok, length, 1.0)
+    good = ok.all(axis=(1, 2))
+    n[~good] = 0.0
+    return n
+
+
+# ------------------------------------------------------------------------------------------- scene
+
+def _build(ctx: Ctx, data, scene_dir: Path, source, assets) -> Scene:
+    check_keys(ctx, data, "", TOP_KEYS, required=("camera", "materials", "shapes"))
+    if "description" in data and not isinstance(data["description"], str):
+        raise ctx.error("expected a string", "description")
+    camera = _camera(ctx, data["camera"])
+    max_seg, rr = _integrator(ctx, data.get("integrator", {}))
+
+    mats = data["materials"]
+    if not isinstance(mats, dict) or not mats:
+        raise ctx.error("expected a non-empty object {name: material}", "materials")
+    materials = [_material(ctx, name, m) for name, m in mats.items()]
+    mat_index = {m.name: i for i, m in enumerate(materials)}
+
+    asset_paths = data.get("asset_paths", [])
+    if not isinstance(asset_paths, list):
+        raise ctx.error(f"expected a list of folders, got {asset_paths!r}", "asset_paths")
+    asset_dirs = [scene_dir / Path(string(ctx, a, f"asset_paths[{i}]")).expanduser()
+                  for i, a in enumerate(asset_paths)]
+    folders = _mesh.search_folders(assets, asset_dirs, scene_dir)
+
+    shape_list = data["shapes"]
+    if not isinstance(shape_list, list) or not shape_list:
+        raise ctx.error("expected a non-empty list of shapes", "shapes")
+
+    pos, nrm, uvs, tmat, temi = [], [], [], [], []
+    spheres, sphere_mat = [], []
+    infos, scene_warnings, names = [], [], set()
+    n_tri = 0
+    for i, s in enumerate(shape_list):
+        f = f"shapes[{i}]"
+        if not isinstance(s, dict):
+            raise ctx.error(f"expected an object with a 'type', got {s!r}", f)
+        kind = s.get("type")
+        if kind is None:
+            raise ctx.error(f"required field is missing (one of: {', '.join(_shapes.SHAPE_KEYS)})", f + ".type")
+        if kind not in _shapes.SHAPE_KEYS:
+            raise ctx.error(f"unknown shape type {kind!r} (known: {', '.join(_shapes.SHAPE_KEYS)})", f + ".type")
+        req, opt = _shapes.SHAPE_KEYS[kind]
+        extra = () if kind == "sphere" else _shapes.TRIANGLE_KEYS
+        check_keys(ctx, s, f, _shapes.COMMON_KEYS + req + opt + extra, required=("material",) + req)
+        name = string(ctx, s["name"], f + ".name") if "name" in s else f"{kind}_{i}"
+        if name in names:
+            raise ctx.error(f"duplicate shape name '{name}'", f + ".name")
+        names.add(name)
+        label = f"'{name}' ({f})"
+        mname = s["material"]
+        if not isinstance(mname, str) or mname not in mat_index:
+            raise ctx.error(f"unknown material {mname!r} (known: {', '.join(mat_index)})", f + ".material")
+        mi = mat_index[mname]
+        emission = color(ctx, s["emission"], f + ".emission", lo=0.0) if "emission" in s else (0.0, 0.0, 0.0)
+        xf = parse_transform(ctx, s["transform"], f + ".transform") if "transform" in s else None
+
+        if kind == "sphere":
+            if "emission" in s:
+                raise ctx.error("emission on an analytic sphere is not supported (area lights are "
+                                "triangles: use a 'mesh' sphere, or a 'quad')", f + ".emission")
+            center, radius = _shapes.build_sphere(ctx, s, f)
+            if xf is not None:
+                sc = similarity_scale(xf)
+                if sc is None:
+                    raise ctx.error("an analytic sphere only supports translate, rotate and uniform "
+                                    "scale (this transform shears or scales non-uniformly)", f + ".transform")
+                center, radius = apply_points(xf, center), radius * sc
+            infos.append(ShapeInfo(name, kind, n_tri, 0, mname, False, None))
+            spheres.append([*center, radius])
+            sphere_mat.append(mi)
+            continue
+
+        if kind == "mesh":
+            fname = string(ctx, s["file"], f + ".file")
+            smooth = boolean(ctx, s["smooth"], f + ".smooth") if "smooth" in s else None
+            fpath = _mesh.resolve(ctx, fname, folders, f + ".file")
+            tris = _mesh.load_mesh(ctx, fpath, f + ".file", label, smooth)
+        else:
+            tris = _shapes.BUILDERS[kind](ctx, s, f)
+        if "flip_normals" in s and boolean(ctx, s["flip_normals"], f + ".flip_normals"):
+            tris = _shapes.flip(tris)
+        p, n, uv = tris.positions, tris.normals, tris.uvs
+        if xf is not None:
+            p, n, uv = apply_to_triangles(xf, p, n, uv)
+        p32 = p.astype(np.float32)
+        if not np.isfinite(p32).all():
+            raise ctx.error(f"shape {label}: vertices overflow float32 after the transform", f)
+        keep = _drop_degenerate(p32)
+        dropped = int(len(keep) - np.count_nonzero(keep))
+        if dropped:
+            msg = (f"{ctx.file}: shape {label}: dropped {dropped} degenerate (zero-area) triangle"
+                   f"{'s' if dropped != 1 else ''} of {len(keep)}")
+            warnings.warn(msg, UserWarning, stacklevel=3)
+            scene_warnings.append(msg)
+            p32 = p32[keep]
+            n = None if n is None else n[keep]
+            uv = None if uv is None else uv[keep]
+        t = len(p32)
+        pos.append(p32)
+        nrm.append(np.zeros((t, 3, 3), np.float32) if n is None else _clean_normals(n).astype(np.float32))
+        uvs.append(np.zeros((t, 3, 2), np.float32) if uv is None else uv.astype(np.float32))
+        tmat.append(np.full(t, mi, np.int32))
+        temi.append(np.broadcast_to(np.asarray(emission, np.float32), (t, 3)))
+        infos.append(ShapeInfo(name, kind, n_tri, t, mname, t > 0 and max(emission) > 0, tris.source))
+        n_tri += t
+
+    def cat(parts, shape, dtype):
+        return np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(shape, dtype)
+
+    tri_emission = cat(temi, (0, 3), np.float32)
+    if not np.any(tri_emission.max(axis=1, initial=0.0) > 0):
+        raise ctx.error("scene has no light: give at least one triangle shape (quad, mesh, ...) an "
+                        "'emission' with positive radiance", "shapes")
+    return Scene(
+        positions=cat(pos, (0, 3, 3), np.float32),
+        normals=cat(nrm, (0, 3, 3), np.float32),
+        uvs=cat(uvs, (0, 3, 2), np.float32),
+        tri_material=cat(tmat, (0,), np.int32),
+        tri_emission=tri_emission.astype(np.float32),
+        spheres=np.asarray(spheres, np.float32).reshape(-1, 4),
+        sphere_material=np.asarray(sphere_mat, np.int32).reshape(-1),
+        materials=materials,
+        camera=camera,
+        max_segments=max_seg,
+        rr_start=rr,
+        shapes=infos,
+        source=source,
+        warnings=scene_warnings,
+    )

@@ -1,0 +1,58 @@
+"""Shared fixtures: one OpenCL context per available device (PoCL CPU always; GPU when present)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+SHARED_MESHES = SHARED / "scenes" / "meshes"
+
+
+def _device_specs():
+    try:
+        from pyrender_pmc.device import devices
+        devs = devices()
+    except Exception:
+        return []
+    return [d.id for d in devs]
+
+
+@pytest.fixture(scope="session")
+def ctx():
+    """The default device's context (what users get)."""
+    from pyrender_pmc.device import get_context
+    try:
+        return get_context()
+    except Exception as e:  # pragma: no cover - no OpenCL at all
+        pytest.skip(f"no OpenCL device: {e}")
+
+
+@pytest.fixture(scope="session", params=_device_specs() or ["none"])
+def each_ctx(request):
+    """Every OpenCL device present, once each (absent kinds are simply not parametrised)."""
+    if request.param == "none":
+        pytest.skip("no OpenCL device")
+    from pyrender_pmc.device import get_context
+    return get_context(request.param)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def cbox_path():
+    return REPO / "scenes" / "cornell-box" / "cornell-box.json"
+
+
+def pytest_report_header(config):
+    try:
+        from pyrender_pmc.device import devices, select_device
+        return [f"pyrender_pmc devices: {[d.label for d in devices()]}", f"default: {select_device().label}"]
+    except Exception as e:
+        return [f"pyrender_pmc: no OpenCL ({e})"]

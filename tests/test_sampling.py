@@ -1,0 +1,141 @@
+"""Sampling routines of kernels/common/sampling.h: chi^2 tests of the cosine hemisphere, the uniform
+triangle and the GGX visible-normal sampler; GGX terms and Fresnel against numpy oracles."""
+import numpy as np
+import pytest
+
+from pyrender_pmc.testing import oracles
+from pyrender_pmc.testing.chi2 import SIGNIFICANCE, SphereGrid, cell_integrals, chi2_sphere, chi2_square, sidak_alpha
+
+cl = pytest.importorskip("pyopencl")
+
+N = 1_000_000
+VNDF_CASES = [(0.1, 30.0), (0.3, 0.0), (0.3, 70.0), (0.7, 85.0)]  # (alpha, theta_o in degrees)
+N_STAT_TESTS = 2 + len(VNDF_CASES)
+ALPHA = sidak_alpha(SIGNIFICANCE, N_STAT_TESTS)
+
+
+class Probe:
+    def __init__(self, ctx):
+        from pyrender_pmc.program import get_program
+        self.ctx, self.q = ctx, ctx.queue
+        self.prg = get_program(ctx, "testing/sampling_probe.cl")
+
+    def buf(self, a):
+        mf = cl.mem_flags
+        return cl.Buffer(self.ctx.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
+
+    def run(self, name, n, out_shape, out_dtype, *args):
+        out = np.empty(out_shape, out_dtype)
+        ob = cl.Buffer(self.ctx.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
+        self.prg.kernel(name)(self.q, (n,), None, *args, ob)
+        cl.enqueue_copy(self.q, out, ob)
+        return out
+
+
+def f4(v):
+    v = list(np.asarray(v, dtype=np.float64).reshape(-1)) + [0.0] * 4
+    return cl.cltypes.make_float4(*v[:4])
+
+
+def as_f4_array(v):
+    v = np.asarray(v, dtype=np.float32)
+    out = np.zeros((v.shape[0], 4), np.float32)
+    out[:, : v.shape[1]] = v
+    return out
+
+
+@pytest.fixture(scope="module")
+def probe():
+    from pyrender_pmc.device import get_context
+    return Probe(get_context())
+
+
+def test_cosine_hemisphere_chi2(probe):
+    out = probe.run("cosine_samples", N, (N, 4), np.float32, np.uint32(11))
+    w = out[:, :3].astype(np.float64)
+    assert np.allclose(np.linalg.norm(w, axis=1), 1.0, atol=1e-5)
+    assert np.all(w[:, 2] >= 0)
+    np.testing.assert_allclose(out[:, 3], oracles.pdf_cosine_hemisphere(w), rtol=1e-5, atol=1e-6)
+    r = chi2_sphere(w, N, oracles.pdf_cosine_hemisphere, "cosine_hemisphere", ALPHA)
+    assert r.passed, r.message
+
+
+def test_uniform_triangle_chi2(probe):
+    b = probe.run("triangle_samples", N, (N, 2), np.float32, np.uint32(12)).astype(np.float64)
+    assert np.all(b >= 0) and np.all(b.sum(axis=1) <= 1.0 + 1e-6)
+
+    def exact(grid):  # density 2 on {b1 + b2 <= 1}; the diagonal halves the cells with i + j = n - 1
+        n = grid.n
+        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        return np.where(i + j < n - 1, 2.0, np.where(i + j == n - 1, 1.0, 0.0)) / (n * n)
+
+    r = chi2_square(b, N, cell_prob=exact, name="uniform_triangle", alpha=ALPHA, n=50)
+    assert r.passed, r.message
+    # the point is uniform on any triangle: mean of the barycentrics is (1/3, 1/3)
+    assert np.allclose(b.mean(axis=0), 1.0 / 3.0, atol=5 * np.sqrt(1 / 18.0 / N))
+
+
+@pytest.mark.parametrize("alpha,theta_deg", VNDF_CASES)
+def test_ggx_vndf_chi2(probe, alpha, theta_deg):
+    th = np.radians(theta_deg)
+    wo = np.array([np.sin(th) * np.cos(0.4), np.sin(th) * np.sin(0.4), np.cos(th)])
+    out = probe.run("vndf_samples", N, (N, 4), np.float32, np.uint32(13), f4(wo), np.float32(alpha))
+    m = out[:, :3].astype(np.float64)
+    assert np.all(m[:, 2] >= 0)
+    assert np.allclose(np.linalg.norm(m, axis=1), 1.0, atol=1e-5)
+    ref = oracles.ggx_pdf_vndf(wo, m, alpha)
+    np.testing.assert_allclose(out[:, 3], ref, rtol=2e-4, atol=1e-5 * ref.max())
+    r = chi2_sphere(m, N, lambda d: oracles.ggx_pdf_vndf(wo, d, alpha), f"ggx_vndf_a{alpha}_t{theta_deg}", ALPHA)
+    assert r.passed, r.message
+
+
+@pytest.mark.parametrize("alpha", [0.1, 0.3, 0.7])
+def test_ggx_terms_match_oracle_and_normalise(probe, alpha):
+    rng = np.random.default_rng(5)
+    m = oracles.uniform_sphere(20000, rng)
+    m[:, 2] = np.abs(m[:, 2])
+    wo = oracles.normalize(np.array([0.3, -0.2, 0.6]))
+    out = probe.run("ggx_terms", m.shape[0], (m.shape[0], 4), np.float32, probe.buf(as_f4_array(m)),
+                    f4(wo), np.float32(alpha))
+    np.testing.assert_allclose(out[:, 0], oracles.ggx_D(m, alpha), rtol=2e-4, atol=1e-6)
+    np.testing.assert_allclose(out[:, 1], oracles.ggx_G1(m, alpha), rtol=2e-4, atol=1e-6)
+    np.testing.assert_allclose(out[:, 3], oracles.ggx_pdf_vndf(wo, m, alpha), rtol=2e-4, atol=1e-6)
+    # the device D is normalised: integral of D(m) cos(theta_m) dm = 1 and of D_wo(m) dm = 1
+    grid = SphereGrid(200, 16, z_range=(0.0, 1.0))
+    pts, w, _ = grid.nodes(8)
+    res = probe.run("ggx_terms", pts.shape[0], (pts.shape[0], 4), np.float32, probe.buf(as_f4_array(pts)),
+                    f4(wo), np.float32(alpha)).astype(np.float64)
+    assert abs(np.sum(res[:, 0] * pts[:, 2] * w) - 1.0) < 2e-3
+    assert abs(np.sum(res[:, 3] * w) - 1.0) < 2e-3
+
+
+def test_fresnel_dielectric_matches_oracle(probe):
+    cos_i = np.concatenate([np.linspace(-1, 1, 4001), [0.0, 1.0, -1.0]]).astype(np.float32)
+    for eta in (1.5, 1.0 / 1.5, 1.33, 2.4, 1.0):
+        out = probe.run("fresnel_probe", cos_i.size, (cos_i.size, 4), np.float32, probe.buf(cos_i),
+                        np.float32(eta), f4([1, 1, 1]), f4([0, 0, 0]))
+        ref = oracles.fresnel_dielectric(cos_i.astype(np.float64), eta)
+        np.testing.assert_allclose(out[:, 3], ref, atol=2e-6, rtol=1e-4, err_msg=f"eta={eta}")
+    # normal incidence ((eta - 1) / (eta + 1))^2, TIR beyond the critical angle, eta = 1: no reflection
+    out = probe.run("fresnel_probe", 3, (3, 4), np.float32, probe.buf(np.array([1.0, -0.5, 0.3], np.float32)),
+                    np.float32(1.5), f4([1, 1, 1]), f4([0, 0, 0]))
+    assert abs(out[0, 3] - 0.04) < 1e-6
+    assert out[1, 3] == 1.0  # from inside at 60 degrees: sin_t = 1.5 * 0.866 > 1
+
+
+def test_fresnel_conductor_matches_oracle(probe):
+    cos_i = np.concatenate([np.linspace(0, 1, 2001), -np.linspace(0, 1, 11)]).astype(np.float32)
+    cases = [((0.2, 0.92, 1.1), (3.9, 2.45, 2.14)),   # gold-ish
+             ((1.5, 1.5, 1.5), (0.0, 0.0, 0.0)),      # k = 0: a dielectric
+             ((0.0, 0.0, 0.0), (1.0, 5.0, 100.0)),    # eta = 0: F = 1
+             ((2.9, 2.9, 2.9), (3.0, 0.5, 10.0))]
+    for eta, k in cases:
+        out = probe.run("fresnel_probe", cos_i.size, (cos_i.size, 4), np.float32, probe.buf(cos_i),
+                        np.float32(1.5), f4(eta), f4(k))
+        ref = oracles.fresnel_conductor(cos_i.astype(np.float64), eta, k)
+        np.testing.assert_allclose(out[:, :3], ref, atol=2e-6, rtol=1e-4, err_msg=f"eta={eta} k={k}")
+        assert np.all((out[:, :3] >= 0) & (out[:, :3] <= 1))
+    # with k = 0 the conductor formula reduces to the dielectric one
+    out = probe.run("fresnel_probe", cos_i.size, (cos_i.size, 4), np.float32, probe.buf(np.abs(cos_i)),
+                    np.float32(1.5), f4((1.5, 1.5, 1.5)), f4((0, 0, 0)))
+    np.testing.assert_allclose(out[:, 0], out[:, 3], atol=2e-6)
