@@ -51,9 +51,9 @@ inline float3 bsdf_reflect(float3 w, float3 n) { return 2.0f * dot(w, n) * n - w
  * the other side, eta = n_t / n_i. False on total internal reflection. */
 inline bool bsdf_refract(float3 w, float3 n, float eta, float3 *wt) {
     float cos_i = dot(w, n);
-    float sin2_t = fmax(0.0f, 1.0f - cos_i * cos_i) / (eta * eta);
-    if (sin2_t >= 1.0f) return false;
-    float cos_t = sqrt(1.0f - sin2_t);
+    float cos2_t = (cos_i * cos_i + (eta * eta - 1.0f)) / (eta * eta);
+    if (cos2_t <= 0.0f) return false;
+    float cos_t = sqrt(cos2_t);
     *wt = normalize(-w / eta + (cos_i / eta - cos_t) * n);
     return true;
 }

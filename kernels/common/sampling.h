@@ -124,10 +124,10 @@ inline float fresnel_dielectric(float cos_i, float eta) {
         eta = 1.0f / eta;
         cos_i = -cos_i;
     }
-    float sin2_i = 1.0f - cos_i * cos_i;
-    float sin2_t = sin2_i / (eta * eta);
-    if (sin2_t >= 1.0f) return 1.0f;
-    float cos_t = safe_sqrt(1.0f - sin2_t);
+    /* cos_t^2 = 1 - (1 - cos_i^2) / eta^2, written without the cancellation at grazing angles */
+    float cos2_t = (cos_i * cos_i + (eta * eta - 1.0f)) / (eta * eta);
+    if (cos2_t <= 0.0f) return 1.0f;
+    float cos_t = sqrt(cos2_t);
     float r_parl = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
     float r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
     return 0.5f * (r_parl * r_parl + r_perp * r_perp);

@@ -116,20 +116,21 @@ __kernel void pt_render(SCENE_PARAMS, uint seed, uint sample_offset, int spp,
     if (pix >= width * height) return;
     int px = pix % width, py = pix / width;
     ulong npix = (ulong)width * (ulong)height;
-    float3 sum = (float3)(0.0f), sum2 = (float3)(0.0f);
+    /* accumulate in sample order starting from the stored sums, so the float summation order (and
+     * therefore the image, bitwise) does not depend on how samples are batched into launches */
+    float4 sum = film_sum[pix], sum2 = film_sum2[pix];
     uint rays = 0;
-    float nonfinite = 0.0f;
     for (int k = 0; k < spp; ++k) {
         ulong path_id = (ulong)pix + npix * (ulong)(sample_offset + (uint)k);
         Rng rc = rng_init(seed, RNG_PURPOSE_CAMERA, path_id, 0u);
         float4 uc = rng_next4(&rc);
         float3 Lk = trace_camera_path(&s, (float)px + uc.x, (float)py + uc.y, seed, path_id, &rays);
-        if (!all_finite3(Lk)) { Lk = (float3)(0.0f); nonfinite += 1.0f; }  /* counted in film_sum.w; the host reports it */
-        sum += Lk;
-        sum2 += Lk * Lk;
+        if (!all_finite3(Lk)) { Lk = (float3)(0.0f); sum.w += 1.0f; }  /* counted in film_sum.w; the host reports it */
+        sum.xyz += Lk;
+        sum2.xyz += Lk * Lk;
     }
-    film_sum[pix] += (float4)(sum, nonfinite);
-    film_sum2[pix] += (float4)(sum2, 0.0f);
+    film_sum[pix] = sum;
+    film_sum2[pix] = sum2;
 #if PT_COUNT_RAYS
     ray_count[pix] += rays;
 #endif

@@ -102,7 +102,8 @@ class RayCaster:
 def brute_force(positions, o, d, tmin=0.0, tmax=np.inf, eps=0.0, chunk=1 << 22):
     """All ray/triangle intersections in float64 (Moller-Trumbore, edges inclusive).
 
-    ``eps`` widens (> 0) or narrows (< 0) the triangles in barycentric coordinates. Returns (t, u, v)
+    ``eps`` widens (> 0) or narrows (< 0) the triangles in barycentric coordinates; ``eps=None`` skips
+    the barycentric test (the caller applies its own). Returns (t, u, v)
     arrays of shape (R, T) with t = inf where a triangle is not hit in (tmin, tmax)."""
     P = np.asarray(positions, np.float64).reshape(-1, 3, 3)
     o = np.asarray(o, np.float64).reshape(-1, 3)
@@ -129,7 +130,8 @@ def brute_force(positions, o, d, tmin=0.0, tmax=np.inf, eps=0.0, chunk=1 << 22):
             qv = np.cross(tv, e1[None])
             v = np.einsum("rk,rtk->rt", dd[:, 0], qv) * inv
             t = np.einsum("rtk,tk->rt", qv, e2) * inv
-        ok = ((det != 0) & (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps)
+        inside = True if eps is None else (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps)
+        ok = ((det != 0) & inside
               & (t > tmin[s:s + step, None]) & (t < tmax[s:s + step, None]))
         t_all[s:s + step] = np.where(ok, t, np.inf)
         u_all[s:s + step] = np.where(ok, u, 0)

@@ -169,6 +169,8 @@ def _material(ctx: Ctx, name, m) -> MaterialDesc:
         if "eta" in m or "k" in m:
             raise ctx.error("give either 'material' (a preset) or 'eta' and 'k', not both", f + ".material")
         preset = m["material"]
+        preset = {k.lower(): k for k in CONDUCTOR_PRESETS}.get(preset.lower(), preset) \
+            if isinstance(preset, str) else preset
         if preset not in CONDUCTOR_PRESETS:
             raise ctx.error(f"unknown conductor preset {preset!r} (known: {', '.join(CONDUCTOR_PRESETS)})",
                             f + ".material")
@@ -265,18 +267,19 @@ def _build(ctx: Ctx, data, scene_dir: Path, source, assets) -> Scene:
             raise ctx.error(f"duplicate shape name '{name}'", f + ".name")
         names.add(name)
         label = f"'{name}' ({f})"
+        shape_ctx = ctx.for_shape(name)
         mname = s["material"]
         if not isinstance(mname, str) or mname not in mat_index:
             raise ctx.error(f"unknown material {mname!r} (known: {', '.join(mat_index)})", f + ".material")
         mi = mat_index[mname]
-        emission = color(ctx, s["emission"], f + ".emission", lo=0.0) if "emission" in s else (0.0, 0.0, 0.0)
-        xf = parse_transform(ctx, s["transform"], f + ".transform") if "transform" in s else None
+        emission = color(shape_ctx, s["emission"], f + ".emission", lo=0.0) if "emission" in s else (0.0, 0.0, 0.0)
+        xf = parse_transform(shape_ctx, s["transform"], f + ".transform") if "transform" in s else None
 
         if kind == "sphere":
             if "emission" in s:
                 raise ctx.error("emission on an analytic sphere is not supported (area lights are "
                                 "triangles: use a 'mesh' sphere, or a 'quad')", f + ".emission")
-            center, radius = _shapes.build_sphere(ctx, s, f)
+            center, radius = _shapes.build_sphere(shape_ctx, s, f)
             if xf is not None:
                 sc = similarity_scale(xf)
                 if sc is None:
@@ -294,7 +297,7 @@ def _build(ctx: Ctx, data, scene_dir: Path, source, assets) -> Scene:
             fpath = _mesh.resolve(ctx, fname, folders, f + ".file")
             tris = _mesh.load_mesh(ctx, fpath, f + ".file", label, smooth)
         else:
-            tris = _shapes.BUILDERS[kind](ctx, s, f)
+            tris = _shapes.BUILDERS[kind](shape_ctx, s, f)
         if "flip_normals" in s and boolean(ctx, s["flip_normals"], f + ".flip_normals"):
             tris = _shapes.flip(tris)
         p, n, uv = tris.positions, tris.normals, tris.uvs

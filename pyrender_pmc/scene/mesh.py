@@ -59,37 +59,78 @@ def load_mesh(ctx: Ctx, path: Path, field: str, shape_label: str, smooth=None) -
     import trimesh  # imported lazily: ~0.5 s, only scenes with mesh files need it
 
     try:
-        mesh = trimesh.load(str(path), force="mesh", process=False)
+        loaded = trimesh.load(str(path), process=False)
     except Exception as e:  # trimesh raises many types for bad/unsupported files
         raise ctx.error(f"cannot read mesh file '{path}' for shape {shape_label}: "
                         f"{type(e).__name__}: {e}", field) from None
-    if isinstance(mesh, trimesh.Scene):   # force="mesh" of an empty scene
-        mesh = trimesh.util.concatenate(list(mesh.dump())) if mesh.geometry else None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+    parts = list(_parts(trimesh, loaded))
+    if not parts or sum(len(g.faces) for g, _ in parts) == 0:
         raise ctx.error(f"mesh file '{path}' (shape {shape_label}) contains no triangles", field)
 
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    f = np.asarray(mesh.faces, dtype=np.int64)
-    bad = ~np.isfinite(v).all(axis=1)
-    if bad.any():
-        first = int(np.flatnonzero(bad)[0])
-        raise ctx.error(f"mesh file '{path}' (shape {shape_label}): {int(bad.sum())} vertices are not "
-                        f"finite (NaN or inf), first: vertex {first} = {v[first].tolist()}", field)
-    if f.min() < 0 or f.max() >= len(v):
-        raise ctx.error(f"mesh file '{path}' (shape {shape_label}): face index out of range", field)
+    vs, fs, ns, uvs = [], [], [], []
+    base = 0
+    want_normals = smooth is not False
+    for g, m in parts:
+        v = np.asarray(g.vertices, dtype=np.float64)
+        f = np.asarray(g.faces, dtype=np.int64)
+        bad = ~np.isfinite(v).all(axis=1)
+        if bad.any():
+            first = int(np.flatnonzero(bad)[0])
+            raise ctx.error(f"mesh file '{path}' (shape {shape_label}): {int(bad.sum())} vertices are not "
+                            f"finite (NaN or inf), first: vertex {first} = {v[first].tolist()}", field)
+        if len(f) and (f.min() < 0 or f.max() >= len(v)):
+            raise ctx.error(f"mesh file '{path}' (shape {shape_label}): face index out of range", field)
+        n = None
+        if want_normals:
+            n = _file_normals(g)
+            if n is None and smooth:
+                n = np.asarray(g.vertex_normals, dtype=np.float64)   # area/angle-weighted
+        uv = getattr(getattr(g, "visual", None), "uv", None)
+        uv = None if uv is None else np.asarray(uv, dtype=np.float64)
+        if uv is not None and not (uv.ndim == 2 and uv.shape == (len(v), 2) and np.isfinite(uv).all()):
+            uv = None
+        if m is not None:                       # scene graph node transform
+            v = v @ m[:3, :3].T + m[:3, 3]
+            if n is not None:
+                n = n @ np.linalg.inv(m[:3, :3])
+            if np.linalg.det(m[:3, :3]) < 0:
+                f = f[:, [0, 2, 1]]
+        vs.append(v)
+        fs.append(f + base)
+        ns.append(n if n is not None and n.shape == v.shape else np.full_like(v, np.nan))
+        uvs.append(uv if uv is not None else np.full((len(v), 2), np.nan))
+        base += len(v)
+    v, f = np.concatenate(vs), np.concatenate(fs)
+    n = np.concatenate(ns)[f]
+    uv = np.concatenate(uvs)[f]
+    has_n = bool(np.isfinite(n).any())
+    has_uv = bool(np.isfinite(uv).all())
+    # triangles without shading normals get NaN rows here -> all-zero rows (flat) in the loader
+    return Tris(v[f], n if has_n else None, uv if has_uv else None, source=os.path.abspath(path))
 
-    normals = None
-    has_file_normals = "vertex_normals" in getattr(mesh, "_cache", {})
-    if smooth is None:
-        smooth = has_file_normals
-    if smooth:
-        vn = np.asarray(mesh.vertex_normals, dtype=np.float64)   # computed when the file has none
-        if vn.shape == v.shape:
-            normals = vn[f]
-    uvs = None
-    uv = getattr(getattr(mesh, "visual", None), "uv", None)
-    if uv is not None:
-        uv = np.asarray(uv, dtype=np.float64)
-        if uv.ndim == 2 and uv.shape == (len(v), 2) and np.isfinite(uv).all():
-            uvs = uv[f]
-    return Tris(v[f], normals, uvs, source=str(path))
+
+def _file_normals(g):
+    """The vertex normals stored in the file, or None (trimesh keeps them in its cache)."""
+    cache = getattr(g, "_cache", None)
+    try:
+        if cache is None or "vertex_normals" not in cache:
+            return None
+        n = np.asarray(g.vertex_normals, dtype=np.float64)
+    except Exception:
+        return None
+    return n if n.shape == np.shape(g.vertices) else None
+
+
+def _parts(trimesh, loaded):
+    """(Trimesh, 4x4 transform or None) for every triangle geometry of a file: a single mesh, or
+    every instance of a scene (GLB/glTF, multi-object OBJ), in the world frame of the file."""
+    if isinstance(loaded, trimesh.Trimesh):
+        yield loaded, None
+        return
+    if isinstance(loaded, trimesh.Scene):
+        for node in loaded.graph.nodes_geometry:
+            m, name = loaded.graph[node]
+            g = loaded.geometry.get(name)
+            if isinstance(g, trimesh.Trimesh) and len(g.faces):
+                m = np.asarray(m, dtype=np.float64)
+                yield g, (None if np.array_equal(m, np.eye(4)) else m)

@@ -10,7 +10,7 @@ from typing import Optional
 
 import numpy as np
 
-from .validate import Ctx, array, vector, number, check_keys, boolean
+from .validate import Ctx, array, vector, number
 
 QUAD_UV = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .validate import Ctx, number, vector, is_number
+from .validate import Ctx, check_keys, number, vector, is_number
 
 OPS = ("translate", "scale", "rotate", "matrix")
 
@@ -73,7 +73,6 @@ def parse_transform(ctx: Ctx, spec, field: str) -> np.ndarray:
             if abs(np.linalg.det(step)) == 0.0:
                 raise ctx.error("scale factors must be non-zero", f)
         elif key == "rotate":
-            from .validate import check_keys
             check_keys(ctx, val, f, ("axis", "angle"), required=("axis", "angle"))
             axis = vector(ctx, val["axis"], f + ".axis")
             if np.linalg.norm(axis) == 0.0:

@@ -13,11 +13,16 @@ from ..errors import SceneError
 class Ctx:
     """Where we are: the scene file label used in every message ("<dict>" for a dict)."""
 
-    def __init__(self, file: str):
+    def __init__(self, file: str, suffix: str = ""):
         self.file = file
+        self.suffix = suffix
 
     def error(self, message: str, field=None) -> SceneError:
-        return SceneError(message, file=self.file, field=field)
+        return SceneError(message + self.suffix, file=self.file, field=field)
+
+    def for_shape(self, name: str) -> "Ctx":
+        """The same file, messages ending with " (shape 'name')"."""
+        return Ctx(self.file, f" (shape '{name}')")
 
 
 def _join(items) -> str:

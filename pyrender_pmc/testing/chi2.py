@@ -71,20 +71,22 @@ class SphereGrid:
         ip = np.clip(ip, 0, self.n_phi - 1)
         return np.bincount(iz * self.n_phi + ip, minlength=self.n_theta * self.n_phi).reshape(self.shape)
 
-    def nodes(self, order: int):
-        """Quadrature nodes: (dirs (M, 3), weights (M,), cell index (M,)); weights include dw = dz dphi."""
+    def nodes(self, order: int, cells=None):
+        """Quadrature nodes of the given flat cell indices (default all): (dirs (M, 3), weights (M,),
+        cell index (M,)); the weights include dw = dz dphi."""
         x, w = np.polynomial.legendre.leggauss(order)
+        cells = np.arange(self.n_theta * self.n_phi) if cells is None else np.asarray(cells)
         dz = (self.z1 - self.z0) / self.n_theta
         dp = 2 * np.pi / self.n_phi
-        zc = self.z0 + dz * (np.arange(self.n_theta)[:, None] + 0.5 * (x[None, :] + 1))  # (nt, o)
-        pc = dp * (np.arange(self.n_phi)[:, None] + 0.5 * (x[None, :] + 1))              # (np, o)
-        Z = np.broadcast_to(zc[:, None, :, None], (self.n_theta, self.n_phi, order, order))
-        P = np.broadcast_to(pc[None, :, None, :], (self.n_theta, self.n_phi, order, order))
-        W = np.broadcast_to((0.25 * dz * dp) * np.outer(w, w), (self.n_theta, self.n_phi, order, order))
+        it, ip = cells // self.n_phi, cells % self.n_phi
+        t = 0.5 * (x + 1)
+        Z = self.z0 + dz * (it[:, None, None] + t[None, :, None])
+        P = dp * (ip[:, None, None] + t[None, None, :])
+        Z, P = np.broadcast_arrays(Z, P)
+        W = np.broadcast_to((0.25 * dz * dp) * np.outer(w, w), Z.shape)
         r = np.sqrt(np.maximum(0.0, 1.0 - Z * Z))
         dirs = np.stack([r * np.cos(P), r * np.sin(P), Z], axis=-1).reshape(-1, 3)
-        cell = np.broadcast_to(np.arange(self.n_theta * self.n_phi).reshape(self.shape)[:, :, None, None],
-                               Z.shape).reshape(-1)
+        cell = np.broadcast_to(cells[:, None, None], Z.shape).reshape(-1)
         return dirs, W.reshape(-1), cell
 
 
@@ -102,31 +104,52 @@ class SquareGrid:
         ij = np.clip(np.floor(p * self.n).astype(np.int64), 0, self.n - 1)
         return np.bincount(ij[:, 0] * self.n + ij[:, 1], minlength=self.n * self.n).reshape(self.shape)
 
-    def nodes(self, order: int):
+    def nodes(self, order: int, cells=None):
         x, w = np.polynomial.legendre.leggauss(order)
+        cells = np.arange(self.n * self.n) if cells is None else np.asarray(cells)
         h = 1.0 / self.n
-        c = h * (np.arange(self.n)[:, None] + 0.5 * (x[None, :] + 1))
-        X = np.broadcast_to(c[:, None, :, None], (self.n, self.n, order, order))
-        Y = np.broadcast_to(c[None, :, None, :], (self.n, self.n, order, order))
+        t = 0.5 * (x + 1)
+        X = h * (cells[:, None, None] // self.n + t[None, :, None])
+        Y = h * (cells[:, None, None] % self.n + t[None, None, :])
+        X, Y = np.broadcast_arrays(X, Y)
         W = np.broadcast_to((0.25 * h * h) * np.outer(w, w), X.shape)
-        cell = np.broadcast_to(np.arange(self.n * self.n).reshape(self.shape)[:, :, None, None], X.shape)
-        return np.stack([X, Y], axis=-1).reshape(-1, 2), W.reshape(-1), cell.reshape(-1)
+        cell = np.broadcast_to(cells[:, None, None], X.shape).reshape(-1)
+        return np.stack([X, Y], axis=-1).reshape(-1, 2), W.reshape(-1), cell
 
 
-def cell_integrals(grid, pdf, order: int = 6) -> np.ndarray:
-    """Integral of ``pdf(points) -> (M,)`` over every cell of the grid (Gauss-Legendre, per cell)."""
-    pts, w, cell = grid.nodes(order)
+def _integrate(grid, pdf, order, cells):
+    pts, w, cell = grid.nodes(order, cells)
     vals = np.asarray(pdf(pts), dtype=np.float64).reshape(-1)
     if np.any(~np.isfinite(vals)):
         raise AssertionError("pdf returned non-finite values")
     if np.any(vals < 0):
         raise AssertionError(f"pdf is negative at {np.count_nonzero(vals < 0)} quadrature nodes "
                              f"(min {vals.min():.3g})")
-    integ = np.bincount(cell, weights=vals * w, minlength=int(np.prod(grid.shape))).reshape(grid.shape)
-    # cells where the pdf is identically zero at every node are exact zeros
-    nz = np.bincount(cell, weights=(vals > 0).astype(np.float64), minlength=integ.size).reshape(grid.shape)
-    integ[nz == 0] = 0.0
-    return integ
+    size = int(np.prod(grid.shape))
+    integ = np.bincount(cell, weights=vals * w, minlength=size)[cells]
+    nonzero = np.bincount(cell, weights=(vals > 0).astype(np.float64), minlength=size)[cells] > 0
+    return integ, nonzero
+
+
+def cell_integrals(grid, pdf, order: int = 6, tol: float = 2e-8, max_order: int = 96) -> np.ndarray:
+    """Integral of ``pdf(points) -> (M,)`` over every cell of the grid by per-cell Gauss-Legendre
+    quadrature, refined (order doubled) in the cells where two successive orders differ by more
+    than ``tol`` (absolute probability; 2e-8 is 0.02 counts at 1e6 samples). Cells where the pdf is 0
+    at every node are exact zeros."""
+    size = int(np.prod(grid.shape))
+    cells = np.arange(size)
+    prev, nonzero = _integrate(grid, pdf, order, cells)
+    result = prev.copy()
+    active = cells
+    while active.size and order < max_order:
+        order *= 2
+        cur, nz = _integrate(grid, pdf, order, active)
+        nonzero[active] |= nz
+        result[active] = cur
+        bad = np.abs(cur - prev) > tol
+        active, prev = active[bad], cur[bad]
+    result[~nonzero] = 0.0
+    return result.reshape(grid.shape)
 
 
 # ---- the test ---------------------------------------------------------------------------------

@@ -142,8 +142,9 @@ def fresnel_dielectric(cos_i, eta):
     tir = sin_t >= 1.0
     ct = np.sqrt(np.maximum(0.0, 1 - sin_t * sin_t))
     # amplitude coefficients with n_i = 1, n_t = eta
-    rs = (ci - eta * ct) / (ci + eta * ct)
-    rp = (eta * ci - ct) / (eta * ci + ct)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rs = (ci - eta * ct) / (ci + eta * ct)
+        rp = (eta * ci - ct) / (eta * ci + ct)
     return np.where(tir, 1.0, 0.5 * (rs * rs + rp * rp))
 
 

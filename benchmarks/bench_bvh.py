@@ -1,0 +1,33 @@
+"""BVH build time (cache disabled) for the 100k dragon and a ~1M-triangle mesh.
+
+    python benchmarks/bench_bvh.py [--repeat N]
+"""
+from __future__ import annotations
+
+import argparse
+
+from common import meshes, stamp, table
+
+from pyrender_pmc.accel.bvh import build_bvh
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    rows = []
+    for name, pos in meshes():
+        ts = []
+        for _ in range(args.repeat):
+            b = build_bvh(pos, cache_dir=False)
+            ts.append(b.build_seconds)
+        ts.sort()
+        rows.append([name, f"{pos.shape[0]:,}", f"{ts[len(ts) // 2]:.2f}", f"{min(ts):.2f}", b.n_nodes,
+                     b.n_packets, f"{pos.shape[0] / b.n_packets:.2f}", b.depth, b.stack_need])
+    print(f"# BVH build, numpy binned SAH -> BVH4, cache disabled, {stamp()}")
+    print(table(rows, ["mesh", "triangles", "median s", "min s", "nodes", "packets", "tris/packet",
+                       "depth", "stack need"]))
+
+
+if __name__ == "__main__":
+    main()

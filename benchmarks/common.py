@@ -1,0 +1,71 @@
+"""Shared helpers for the benchmark scripts: meshes, timing, a device label and table printing."""
+from __future__ import annotations
+
+import datetime
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+MESHES = REPO.parent / "shared" / "scenes" / "meshes"
+sys.path.insert(0, str(REPO))
+
+
+def load_positions(name: str) -> np.ndarray:
+    """(T, 3, 3) float32 triangle corners of a mesh in ../shared/scenes/meshes."""
+    import trimesh
+    m = trimesh.load(MESHES / name, force="mesh", process=False)
+    return m.vertices[m.faces].astype(np.float32)
+
+
+def dragon_1m() -> tuple:
+    """~1M triangles: the 100k dragon subdivided once (400k), then its first 200k faces once more."""
+    import trimesh
+    m = trimesh.load(MESHES / "stanford_dragon_100k.ply", force="mesh", process=False)
+    m = m.subdivide()
+    m = m.subdivide(face_index=np.arange(len(m.faces) // 2))
+    return "dragon 100k subdivided to ~1M", m.vertices[m.faces].astype(np.float32)
+
+
+def meshes(which=("100k", "1m")):
+    out = []
+    if "100k" in which:
+        out.append(("stanford_dragon_100k", load_positions("stanford_dragon_100k.ply")))
+    if "1m" in which:
+        out.append(dragon_1m())
+    return out
+
+
+def median_time(fn, repeat=5, warmup=1):
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), ts
+
+
+def device_label(ctx=None) -> str:
+    if ctx is None:
+        from pyrender_pmc.device import get_context
+        ctx = get_context()
+    return ctx.info.label
+
+
+def stamp() -> str:
+    return datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
+
+
+def table(rows, headers):
+    cols = [headers] + [[str(c) for c in r] for r in rows]
+    w = [max(len(r[i]) for r in cols) for i in range(len(headers))]
+    lines = ["| " + " | ".join(h.ljust(w[i]) for i, h in enumerate(headers)) + " |",
+             "|" + "|".join("-" * (x + 2) for x in w) + "|"]
+    for r in cols[1:]:
+        lines.append("| " + " | ".join(c.ljust(w[i]) for i, c in enumerate(r)) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,55 @@
+"""The built wheel carries the kernel sources and the bundled scenes, and renders from outside the tree."""
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    out = tmp_path_factory.mktemp("wheel")
+    p = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(REPO)],
+                       capture_output=True, text=True)
+    if p.returncode != 0:
+        pytest.fail(f"pip wheel failed:\n{p.stdout}\n{p.stderr}")
+    (whl,) = out.glob("pyrender_pmc-*.whl")
+    return whl
+
+
+def test_wheel_contents(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for f in ("pyrender_pmc/kernels/common/types.h", "pyrender_pmc/kernels/integrators/pt.cl",
+              "pyrender_pmc/kernels/bvh/traverse.h", "pyrender_pmc/kernels/testing/layout.cl",
+              "pyrender_pmc/scenes/cornell-box/cornell-box.json", "pyrender_pmc/cli.py"):
+        assert f in names, f"{f} missing from {wheel.name}"
+    kernels_in_repo = {str(p.relative_to(REPO / "kernels")) for p in (REPO / "kernels").rglob("*")
+                       if p.suffix in (".h", ".cl")}
+    kernels_in_wheel = {n[len("pyrender_pmc/kernels/"):] for n in names if n.startswith("pyrender_pmc/kernels/")
+                        and n.endswith((".h", ".cl"))}
+    assert kernels_in_repo == kernels_in_wheel
+    meta = [n for n in names if n.endswith("entry_points.txt")]
+    assert meta and "pyrender-pmc = pyrender_pmc.cli:main" in zipfile.ZipFile(wheel).read(meta[0]).decode()
+
+
+def test_installed_wheel_renders_outside_the_tree(wheel, tmp_path):
+    target = tmp_path / "site"
+    p = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target),
+                        str(wheel)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    code = (
+        "import pyrender_pmc, pyrender_pmc.resources as r\n"
+        f"assert pyrender_pmc.__file__.startswith({str(target)!r}), pyrender_pmc.__file__\n"
+        f"assert str(r.kernel_dir()).startswith({str(target)!r}), r.kernel_dir()\n"
+        "from pyrender_pmc.cli import default_scene\n"
+        "res = pyrender_pmc.render(pyrender_pmc.load_scene(default_scene()), spp=1, resolution=(16, 16))\n"
+        "assert res.image.mean() > 0\n"
+        "print('ok', r.kernel_dir())\n")
+    env = dict(os.environ, PYTHONPATH=str(target))
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "ok" in p.stdout

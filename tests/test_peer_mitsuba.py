@@ -1,0 +1,162 @@
+"""Peer test: our path tracer against Mitsuba 3's ``path`` integrator on the canonical Cornell box.
+
+Both renderers estimate the same pixel integral (box filter of radius 0.5 px, max_depth = max_segments,
+rr_depth = rr_start, one-sided area light). Mitsuba gives no per-pixel variance, so every statistic
+uses the spread over K independent seeds of each renderer:
+
+* per 8x8 block and channel (64x64 image: 8x8 blocks x 3 channels = 192 comparisons) the block mean of
+  each seed image; Welch's t of the two K-sample means, mapped to the standard normal quantile of its
+  t-distribution (Welch-Satterthwaite degrees of freedom), so that small-K variance estimates do not
+  inflate the statistic; chi^2 = sum z^2 with 192 degrees of freedom, require p > 1e-3;
+* the whole-image mean per channel, and the caustic under the glass sphere (pixels found as bright
+  floor in a separate pilot render of ours, never in the images compared), the same Welch test per
+  channel, two-sided p > 1e-3 each.
+
+Each seed image has 64 x 64 x SPP samples; a block mean therefore averages 64 x SPP samples whose
+values are bounded (Russian roulette keeps beta <= 1/0.95 per step, the light is the only emitter),
+so the K per-seed block means are close to normal even in the caustic, where single samples are
+rare and ~60x brighter than the mean; K = 16 gives the variance estimate 30 degrees of freedom.
+
+The second test shows the statistic has power: our images with the light radiance scaled by 1.05
+(exactly 1.05 x the same-seed image, the radiance being linear in Le and the single light's pmf being
+1), and our images mirrored left-right, must be rejected with p < 1e-6.
+
+Run: ``python -m pytest -m peer`` (about a minute on 2 CPU cores).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+mi = pytest.importorskip("mitsuba")
+scipy_stats = pytest.importorskip("scipy.stats")
+
+pytestmark = pytest.mark.peer
+
+RES = 64
+BLOCK = 8
+K = 16
+SPP = 256
+PILOT_SEED = 10_000
+ALPHA = 1e-3
+
+
+def block_means(img: np.ndarray, b: int = BLOCK) -> np.ndarray:
+    """(..., H, W, 3) -> (..., H/b, W/b, 3) block means."""
+    *lead, h, w, c = img.shape
+    return img.reshape(*lead, h // b, b, w // b, b, c).mean(axis=(-4, -2))
+
+
+def welch_z(a: np.ndarray, b: np.ndarray):
+    """Samples along axis 0 (K seeds each). Returns (z, t, df, mean difference a - b).
+
+    z is the standard-normal quantile with the same tail probability as Welch's t under its
+    Welch-Satterthwaite t distribution (sign kept), so sum z^2 is chi^2 distributed under H0."""
+    ka, kb = a.shape[0], b.shape[0]
+    ma, mb = a.mean(0), b.mean(0)
+    va, vb = a.var(0, ddof=1) / ka, b.var(0, ddof=1) / kb
+    se2 = va + vb
+    se2 = np.where(se2 > 0, se2, np.inf)  # identically-zero blocks (none here) compare as z = 0
+    t = (ma - mb) / np.sqrt(se2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        df = se2 ** 2 / (va ** 2 / (ka - 1) + vb ** 2 / (kb - 1))
+    df = np.where(np.isfinite(df) & (df > 0), df, ka + kb - 2)
+    # z with the same tail probability (capped where the t tail underflows double precision)
+    z = np.sign(t) * np.minimum(scipy_stats.norm.isf(scipy_stats.t.sf(np.abs(t), df)), 38.0)
+    return z, t, df, ma - mb
+
+
+def chi2_blocks(ours: np.ndarray, ref: np.ndarray):
+    """chi^2 over all blocks and channels; returns (chi2, dof, p, z array)."""
+    z, _, _, _ = welch_z(block_means(ours), block_means(ref))
+    chi2 = float(np.sum(z ** 2))
+    dof = int(z.size)
+    return chi2, dof, float(scipy_stats.chi2.sf(chi2, dof)), z
+
+
+def region_test(ours: np.ndarray, ref: np.ndarray, mask: np.ndarray):
+    """Per channel: (mean ours, mean ref, relative difference, z, two-sided p) over mask pixels."""
+    a = ours[:, mask].mean(axis=1)   # (K, 3)
+    b = ref[:, mask].mean(axis=1)
+    z, t, df, d = welch_z(a, b)
+    p = 2 * scipy_stats.t.sf(np.abs(t), df)
+    return a.mean(0), b.mean(0), d / b.mean(0), z, p
+
+
+def _sphere_hit_mask(scene, res):
+    """Pixels whose primary ray (through the pixel centre) hits the analytic sphere."""
+    c = scene.camera
+    o = np.asarray(c.origin, float)
+    f = np.asarray(c.target, float) - o
+    f /= np.linalg.norm(f)
+    r = np.cross(f, np.asarray(c.up, float))
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    t = np.tan(np.radians(c.fov) / 2)
+    x = (np.arange(res) + 0.5)
+    sx = (2 * x / res - 1) * t
+    sy = (1 - 2 * x / res) * t
+    d = f[None, None] + sx[None, :, None] * r + sy[:, None, None] * u
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    cen, rad = scene.spheres[0, :3].astype(float), float(scene.spheres[0, 3])
+    oc = o - cen
+    bq = d @ oc
+    disc = bq ** 2 - (oc @ oc - rad ** 2)
+    return disc > 0
+
+
+@pytest.fixture(scope="module")
+def renders(cbox_path):
+    import pyrender_pmc
+    from pyrender_pmc.interop import mitsuba as pm
+    scene = pyrender_pmc.load_scene(cbox_path)
+    ours = np.stack([pyrender_pmc.render(scene, spp=SPP, resolution=(RES, RES), seed=1 + k).image
+                     for k in range(K)])
+    pilot = pyrender_pmc.render(scene, spp=SPP, resolution=(RES, RES), seed=PILOT_SEED).image
+    ms = pm.load(scene, resolution=(RES, RES), spp=SPP)
+    ref = np.stack([pm.render(ms, spp=SPP, seed=1 + k) for k in range(K)])
+    # caustic: bright floor pixels below the sphere's image in the pilot render
+    lum = pilot.mean(axis=2)
+    hit = _sphere_hit_mask(scene, RES)
+    rows, cols = np.nonzero(hit)
+    win = np.zeros_like(hit)
+    win[rows.max() + 1:, max(cols.min() - 4, 0):cols.max() + 5] = True
+    win &= ~hit
+    caustic = win & (lum > 3.0 * np.median(lum[win]))
+    return dict(scene=scene, ours=ours, ref=ref, caustic=caustic, variant=mi.variant())
+
+
+def test_handedness(renders):
+    """The red wall (x ~ 550) is on the left in both renderers (Mitsuba's look_at is not mirrored)."""
+    for img in (renders["ours"].mean(0), renders["ref"].mean(0)):
+        left, right = img[:, :RES // 8].mean((0, 1)), img[:, -RES // 8:].mean((0, 1))
+        assert left[0] > 2 * left[1] and right[1] > 2 * right[0]
+
+
+def test_cornell_box_matches_mitsuba(renders):
+    ours, ref = renders["ours"], renders["ref"]
+    chi2, dof, p, z = chi2_blocks(ours, ref)
+    msg = [f"variant {renders['variant']}, K={K} seeds x {SPP} spp, {RES}^2",
+           f"blocks: chi2={chi2:.1f} dof={dof} p={p:.3g} max|z|={np.abs(z).max():.2f}"]
+    full = np.ones(ours.shape[1:3], bool)
+    res_all = region_test(ours, ref, full)
+    cm = renders["caustic"]
+    assert cm.sum() >= 4, f"caustic region not found ({cm.sum()} px)"
+    res_c = region_test(ours, ref, cm)
+    for name, (a, b, rel, zz, pp) in (("image", res_all), (f"caustic ({cm.sum()} px)", res_c)):
+        msg.append(f"{name}: ours {np.round(a, 5)} mitsuba {np.round(b, 5)} rel {np.round(rel, 5)} "
+                   f"z {np.round(zz, 2)} p {np.array2string(pp, precision=3)}")
+    text = "\n".join(msg)
+    print(text)
+    assert p > ALPHA, text
+    assert np.all(res_all[4] > ALPHA), text
+    assert np.all(res_c[4] > ALPHA), text
+
+
+@pytest.mark.parametrize("wrong", ["light_x1.05", "mirrored"])
+def test_statistic_rejects_wrong_images(renders, wrong):
+    ours, ref = renders["ours"], renders["ref"]
+    bad = ours * 1.05 if wrong == "light_x1.05" else ours[:, :, ::-1]
+    chi2, dof, p, _ = chi2_blocks(bad, ref)
+    print(f"{wrong}: chi2={chi2:.1f} dof={dof} p={p:.3g}")
+    assert p < 1e-6
