@@ -5,6 +5,8 @@
 from __future__ import annotations
 
 import argparse
+import os
+import time
 
 from common import meshes, stamp, table
 
@@ -17,15 +19,20 @@ def main():
     args = ap.parse_args()
     rows = []
     for name, pos in meshes():
-        ts = []
+        ts, cs = [], []
         for _ in range(args.repeat):
+            c0 = time.process_time()
             b = build_bvh(pos, cache_dir=False)
+            cs.append(time.process_time() - c0)
             ts.append(b.build_seconds)
         ts.sort()
-        rows.append([name, f"{pos.shape[0]:,}", f"{ts[len(ts) // 2]:.2f}", f"{min(ts):.2f}", b.n_nodes,
+        cs.sort()
+        rows.append([name, f"{pos.shape[0]:,}", f"{ts[len(ts) // 2]:.2f}", f"{min(ts):.2f}",
+                     f"{cs[len(cs) // 2]:.2f}", b.n_nodes,
                      b.n_packets, f"{pos.shape[0] / b.n_packets:.2f}", b.depth, b.stack_need])
-    print(f"# BVH build, numpy binned SAH -> BVH4, cache disabled, {stamp()}")
-    print(table(rows, ["mesh", "triangles", "median s", "min s", "nodes", "packets", "tris/packet",
+    print(f"# BVH build, numpy binned SAH -> BVH4, cache disabled, {stamp()}, {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.1f}")
+    print(table(rows, ["mesh", "triangles", "median s", "min s", "CPU s (median)", "nodes", "packets", "tris/packet",
                        "depth", "stack need"]))
 
 

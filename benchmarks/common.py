@@ -39,14 +39,26 @@ def meshes(which=("100k", "1m")):
     return out
 
 
-def median_time(fn, repeat=5, warmup=1):
+def _cpu_seconds():
+    import resource
+    r = resource.getrusage(resource.RUSAGE_SELF)   # all threads of this process (PoCL's workers too)
+    return r.ru_utime + r.ru_stime
+
+
+def median_time(fn, repeat=5, warmup=1, cpu=False):
+    """Median wall seconds of ``fn()`` (and, with cpu=True, the median process CPU seconds: the work
+    done, which depends much less than wall time on other jobs sharing the machine)."""
     for _ in range(warmup):
         fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeat):
+        c0 = _cpu_seconds()
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
+        cs.append(_cpu_seconds() - c0)
+    if cpu:
+        return statistics.median(ts), statistics.median(cs)
     return statistics.median(ts), ts
 
 

@@ -234,12 +234,18 @@ inline float geometry_term(float3 pa, float3 na, float3 pb, float3 nb) {
     return fabs(dot(na, w)) * fabs(dot(nb, w)) / d2;
 }
 
-/* connect(a, b): throughput of the edge a -> b between two stored path vertices, with both BSDFs:
- *   f_a(wa_prev, a->b) * G(a, b) * V(a, b) * f_b(b->a, wb_next).
+/* connect(a, b): throughput of the edge a -> b between two stored path vertices, with both BSDFs,
+ *   f_a(wa_prev, a->b) |cos_s a| * V(a, b) |cos_g b| / d^2 * f_b(b->a, wb_next),
+ * where a is the vertex the edge leaves in the tracing direction of `mode` (eye-side for radiance,
+ * light-side for importance). The cosine at a uses its shading normal and the one at b its geometric
+ * normal: the same factors a path traced in that direction accumulates (f |wi.ns| / pdf_solid_angle,
+ * with pdf_area = pdf_solid_angle |cos_g| / d^2), so f(path) from connect() equals the tracer's
+ * estimate times its pdf.
  * wa_prev is the unit direction at a toward a's other neighbour, wb_next the one at b. A zero
  * direction marks a path end: a camera end contributes f = 1 and cos = 1 (both belong to We, which
- * the caller multiplies), an emitter end contributes its emitted radiance Le(b -> a). A delta (S)
- * vertex cannot be connected to (a fixed direction hits a Dirac delta with probability 0): zero. */
+ * the caller multiplies), an emitter end contributes its emitted radiance Le toward the other vertex
+ * and its geometric cosine. A delta (S) vertex cannot be connected to (a fixed direction hits a Dirac
+ * delta with probability 0): zero. */
 inline float3 connect(const SceneData *s, const PathVertex *a, float3 wa_prev, const PathVertex *b, float3 wb_next, int mode) {
     float3 pa = a->p.xyz, pb = b->p.xyz;
     float3 d = pb - pa;
@@ -250,11 +256,16 @@ inline float3 connect(const SceneData *s, const PathVertex *a, float3 wa_prev, c
     bool a_end = dot(wa_prev, wa_prev) == 0.0f, b_end = dot(wb_next, wb_next) == 0.0f;
     bool a_cam = (a->flags & VTX_CAMERA) != 0, b_cam = (b->flags & VTX_CAMERA) != 0;
     float3 fa, fb;
-    if (a_end) fa = a_cam ? (float3)(1.0f) : light_emitted(s, a->light, w);
-    else fa = bsdf_eval(&s->materials[a->material], wa_prev, w, a->ns.xyz, a->ng.xyz, mode);
+    float cos_a;
+    if (a_end) {
+        fa = a_cam ? (float3)(1.0f) : light_emitted(s, a->light, w);
+        cos_a = a_cam ? 1.0f : fabs(dot(a->ng.xyz, w));
+    } else {
+        fa = bsdf_eval(&s->materials[a->material], wa_prev, w, a->ns.xyz, a->ng.xyz, mode);
+        cos_a = fabs(dot(a->ns.xyz, w));
+    }
     if (b_end) fb = b_cam ? (float3)(1.0f) : light_emitted(s, b->light, -w);
     else fb = bsdf_eval(&s->materials[b->material], -w, wb_next, b->ns.xyz, b->ng.xyz, mode);
-    float cos_a = a_cam ? 1.0f : fabs(dot(a->ng.xyz, w));
     float cos_b = b_cam ? 1.0f : fabs(dot(b->ng.xyz, w));
     float3 r = fa * fb * (cos_a * cos_b / len2);
     if (!(max3(r) > 0.0f)) return (float3)(0.0f);

@@ -43,8 +43,11 @@ def make_materials():
         "null": dict(type=MAT_NULL_BSDF),
     }
     for a in CONDUCTOR_ALPHAS:
-        specs[f"gold_{a}"] = dict(type=MAT_CONDUCTOR, alpha=a, eta=GOLD_ETA, k=GOLD_K)
-        specs[f"white_{a}"] = dict(type=MAT_CONDUCTOR, alpha=a, eta=(0, 0, 0), k=(1, 1, 1))  # F = 1
+        # albedo is the conductor's tint (1 = untinted, as the scene loader's default)
+        specs[f"gold_{a}"] = dict(type=MAT_CONDUCTOR, alpha=a, eta=GOLD_ETA, k=GOLD_K, albedo=(1, 1, 1))
+        specs[f"white_{a}"] = dict(type=MAT_CONDUCTOR, alpha=a, eta=(0, 0, 0), k=(1, 1, 1), albedo=(1, 1, 1))  # F = 1
+    specs["tinted_gold"] = dict(type=MAT_CONDUCTOR, alpha=CONDUCTOR_ALPHAS[1], eta=GOLD_ETA, k=GOLD_K,
+                                albedo=(0.9, 0.6, 0.3))
     arr = np.zeros(len(specs), MATERIAL)
     index = {}
     for i, (name, s) in enumerate(specs.items()):
@@ -346,7 +349,15 @@ def test_dielectric_directions_snell_and_reflection(probe):
             assert np.abs(tan_o + eta[i][:, None] * tan_t).max() < 1e-5
             assert np.all(np.sum(wt[i] * n_side[i], axis=1) < 0)
             scale = 1 / eta[i] ** 2 if mode == RADIANCE else np.ones(i.size)
-            assert np.all(rel_close(tt[i], ((1 - F[i]) * scale)[:, None] * albedo, 1e-4, 1e-6))
+            # 1 - F is steep at grazing angles and at the critical angle: allow for the float32
+            # rounding of the device's cosine (2e-7) through the oracle's derivative
+            h = 1e-7
+            c = np.abs(cos_o[i])
+            dF = np.abs(oracles.fresnel_dielectric(np.minimum(c + h, 1), eta[i])
+                        - oracles.fresnel_dielectric(np.maximum(c - h, 0), eta[i])) / (2 * h)
+            expect = ((1 - F[i]) * scale)[:, None] * albedo
+            tol = (1e-4 * expect + (2e-7 * dF * scale)[:, None] * albedo) + 1e-7
+            assert np.all(np.abs(tt[i] - expect) <= tol)
 
 
 def test_specular_bounce_impossible_lobes(probe):
@@ -404,7 +415,7 @@ def furnace_reference(probe, mat, wo):
         return np.zeros(3), 0.0
     if t == MAT_DIELECTRIC:  # importance mode
         return np.array(sp["albedo"], float), 0.0
-    return oracles.conductor_albedo(wo, sp["alpha"], sp["eta"], sp["k"], n=800)
+    return oracles.conductor_albedo(wo, sp["alpha"], sp["eta"], sp["k"], n=384)
 
 
 @pytest.mark.parametrize("mat", FURNACE_MATS)
@@ -423,4 +434,22 @@ def test_white_furnace(probe, mat, theta):
     assert np.all(mean - Z_CRIT * se <= 1.0), f"furnace > 1: {mean} +- {se}"
     assert np.all(np.abs(mean - ref) <= tol), f"furnace {mean} +- {se}, expected {ref} (+- {qerr})"
     if mat.startswith("white"):
-        assert np.all(ref <= 1.0) and np.all(ref > 0.5)
+        assert np.all(ref <= 1.0) and np.all(ref > 0.45)  # single scattering: 0.50 at alpha 0.7, normal incidence
+
+
+def test_conductor_tint_scales_f(probe):
+    """The scene's conductor tint (stored in Material.albedo) multiplies f per channel; the pdf is unchanged."""
+    rng = np.random.default_rng(21)
+    wo = oracles.uniform_sphere(4000, rng)
+    wi = oracles.uniform_sphere(4000, rng)
+    wo[:, 2] = np.abs(wo[:, 2])
+    wi[:, 2] = np.abs(wi[:, 2])
+    out = {}
+    for mat in ("gold_0.3", "tinted_gold"):
+        out[mat] = probe.run("bsdf_eval_pdf", 4000, (4000, 4), np.float32, probe.mbuf, np.int32(probe.index[mat]),
+                             probe.buf(as_f4_array(wo)), probe.buf(as_f4_array(wi)), f4(Z), f4(Z),
+                             np.int32(RADIANCE)).astype(np.float64)
+    tint = np.array(probe.specs["tinted_gold"]["albedo"], float)
+    assert np.count_nonzero(out["gold_0.3"][:, :3]) > 0
+    np.testing.assert_allclose(out["tinted_gold"][:, :3], out["gold_0.3"][:, :3] * tint, rtol=1e-5, atol=1e-9)
+    np.testing.assert_array_equal(out["tinted_gold"][:, 3], out["gold_0.3"][:, 3])

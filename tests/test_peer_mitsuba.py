@@ -66,11 +66,34 @@ def welch_z(a: np.ndarray, b: np.ndarray):
     return z, t, df, ma - mb
 
 
+def hotelling_q(a: np.ndarray, b: np.ndarray):
+    """Per block, the two-sample Hotelling T^2 of the RGB means (the three channels of a block are
+    strongly correlated: the same paths carry them), with S = S_a/K_a + S_b/K_b.
+
+    Under H0, (nu - p + 1) / (nu p) T^2 ~ F(p, nu - p + 1) with nu = K_a + K_b - 2, p = 3 (exact for
+    equal covariances, robust for equal K); each block's F is mapped to the chi^2_3 quantile with the
+    same tail, so blocks (independent pixels and samples) add up to chi^2 with 3 x n_blocks dof."""
+    ka, kb, p = a.shape[0], b.shape[0], a.shape[-1]
+    a = a.reshape(ka, -1, p).astype(np.float64)
+    b = b.reshape(kb, -1, p).astype(np.float64)
+    d = a.mean(0) - b.mean(0)                                   # (n, p)
+    ra, rb = a - a.mean(0), b - b.mean(0)
+    S = (np.einsum("kni,knj->nij", ra, ra) / (ka - 1) / ka
+         + np.einsum("kni,knj->nij", rb, rb) / (kb - 1) / kb)   # (n, p, p)
+    T2 = np.einsum("ni,ni->n", d, np.linalg.solve(S, d[..., None])[..., 0])
+    nu = ka + kb - 2
+    F = (nu - p + 1) / (nu * p) * T2
+    q = scipy_stats.chi2.isf(scipy_stats.f.sf(F, p, nu - p + 1), p)
+    return np.where(np.isfinite(q), q, 1e4)
+
+
 def chi2_blocks(ours: np.ndarray, ref: np.ndarray):
-    """chi^2 over all blocks and channels; returns (chi2, dof, p, z array)."""
-    z, _, _, _ = welch_z(block_means(ours), block_means(ref))
-    chi2 = float(np.sum(z ** 2))
-    dof = int(z.size)
+    """chi^2 over all blocks and channels; returns (chi2, dof, p, per-channel Welch z)."""
+    A, B = block_means(ours), block_means(ref)
+    q = hotelling_q(A, B)
+    chi2 = float(np.sum(q))
+    dof = int(q.size * A.shape[-1])
+    z = welch_z(A, B)[0]
     return chi2, dof, float(scipy_stats.chi2.sf(chi2, dof)), z
 
 
@@ -122,7 +145,7 @@ def renders(cbox_path):
     win = np.zeros_like(hit)
     win[rows.max() + 1:, max(cols.min() - 4, 0):cols.max() + 5] = True
     win &= ~hit
-    caustic = win & (lum > 3.0 * np.median(lum[win]))
+    caustic = win & (lum > 2.0 * np.median(lum[win]))
     return dict(scene=scene, ours=ours, ref=ref, caustic=caustic, variant=mi.variant())
 
 

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from pyrender_pmc.testing import oracles
-from pyrender_pmc.testing.chi2 import SIGNIFICANCE, SphereGrid, cell_integrals, chi2_sphere, chi2_square, sidak_alpha
+from pyrender_pmc.testing.chi2 import SIGNIFICANCE, SphereGrid, chi2_sphere, chi2_square, sidak_alpha
 
 cl = pytest.importorskip("pyopencl")
 
 N = 1_000_000
 VNDF_CASES = [(0.1, 30.0), (0.3, 0.0), (0.3, 70.0), (0.7, 85.0)]  # (alpha, theta_o in degrees)
-N_STAT_TESTS = 2 + len(VNDF_CASES)
+N_STAT_TESTS = 3 + len(VNDF_CASES)  # cosine, triangle, chi2 self-test, VNDF cases
 ALPHA = sidak_alpha(SIGNIFICANCE, N_STAT_TESTS)
 
 
@@ -139,3 +139,26 @@ def test_fresnel_conductor_matches_oracle(probe):
     out = probe.run("fresnel_probe", cos_i.size, (cos_i.size, 4), np.float32, probe.buf(np.abs(cos_i)),
                     np.float32(1.5), f4((1.5, 1.5, 1.5)), f4((0, 0, 0)))
     np.testing.assert_allclose(out[:, 0], out[:, 3], atol=2e-6)
+
+
+def test_chi2_helper_rejects_wrong_distributions():
+    """The helper itself: a correct sampler passes, a wrong one, a pdf integrating to > 1, a negative
+    pdf and samples in zero-pdf cells are all reported (numpy samples, no device needed)."""
+    rng = np.random.default_rng(21)
+    n = 200_000
+    u = rng.random((n, 2))
+    r = np.sqrt(u[:, 0])
+    phi = 2 * np.pi * u[:, 1]
+    cos_dirs = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - r * r)], axis=1)
+    assert chi2_sphere(cos_dirs, n, oracles.pdf_cosine_hemisphere, "self_ok", 0.01).passed
+    uniform_hemi = lambda d: np.where(d[:, 2] > 0, 1 / (2 * np.pi), 0.0)  # noqa: E731
+    bad = chi2_sphere(cos_dirs, n, uniform_hemi, "self_wrong", 0.01)
+    assert not bad.passed and "rejected" in bad.message
+    over = chi2_sphere(cos_dirs, n, lambda d: 2 * oracles.pdf_cosine_hemisphere(d), "self_over", 0.01)
+    assert not over.passed and "integrates" in over.message
+    neg = chi2_sphere(cos_dirs, n, lambda d: d[:, 2] / np.pi, "self_negative", 0.01)
+    assert not neg.passed and "negative" in neg.message
+    leak = cos_dirs.copy()
+    leak[:10, 2] *= -1
+    z = chi2_sphere(leak, n, oracles.pdf_cosine_hemisphere, "self_zero_cells", 0.01)
+    assert not z.passed and "zero pdf" in z.message

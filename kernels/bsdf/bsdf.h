@@ -82,7 +82,7 @@ inline float3 conductor_f_local(const __global Material *m, float3 wo_l, float3 
     float D = ggx_D(h, alpha);
     float G = ggx_G2(wo_l, wi_l, alpha);
     float3 F = fresnel_conductor(dot(wo_l, h), m->eta.xyz, m->k.xyz);
-    return F * (D * G / (4.0f * wo_l.z * wi_l.z));
+    return m->albedo.xyz * F * (D * G / (4.0f * wo_l.z * wi_l.z));  /* albedo = the scene's tint (default 1) */
 }
 
 inline float conductor_pdf_local(const __global Material *m, float3 wo_l, float3 wi_l) {

@@ -18,7 +18,8 @@
 typedef struct {
     float4 min_x, max_x, min_y, max_y, min_z, max_z;
     int4   child;
-} Bvh4Node;   /* 112 bytes */
+    int4   pad0;  /* 128 bytes: a node is exactly two 64-byte cache lines */
+} Bvh4Node;
 
 typedef struct {
     float4 p0x, p0y, p0z;

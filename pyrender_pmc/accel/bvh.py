@@ -17,8 +17,8 @@ Build
 
 Device records (mirrored in ``kernels/bvh/bvh_types.h``):
 
-* ``Bvh4Node`` (112 bytes): ``min_x, max_x, min_y, max_y, min_z, max_z`` -- float4 slabs holding the 4
-  children's boxes, lane i = child i; ``child`` (int4): > 0 inner node index, < 0 leaf ``-1 - packet``,
+* ``Bvh4Node`` (128 bytes, two cache lines): ``min_x, max_x, min_y, max_y, min_z, max_z`` -- float4 slabs
+  holding the 4 children's boxes, lane i = child i; ``child`` (int4): > 0 inner node index, < 0 leaf ``-1 - packet``,
   0 an empty slot (its box is inverted: +inf / -inf, which the slab test never hits).
 * ``BvhTriPacket`` (160 bytes): ``p0x p0y p0z p1x p1y p1z p2x p2y p2z`` float4 (lane = triangle) and
   ``prim`` int4, the scene-order triangle index of each lane.
@@ -49,7 +49,7 @@ BINS = 16
 LEAF_SIZE = 4
 MAX_BINARY_DEPTH = 40
 STACK_SIZE = 64          # must match BVH_STACK_SIZE in kernels/bvh/traverse.h
-BUILD_VERSION = 1        # bump when the build or the layout changes (invalidates the disk cache)
+BUILD_VERSION = 3        # bump when the build or the layout changes (invalidates the disk cache)
 ENV_CACHE = "PYRENDER_PMC_CACHE"
 
 _f4 = (np.float32, 4)
@@ -57,7 +57,7 @@ _i4 = (np.int32, 4)
 
 BVH4_NODE = register("Bvh4Node", [
     ("min_x", _f4), ("max_x", _f4), ("min_y", _f4), ("max_y", _f4), ("min_z", _f4), ("max_z", _f4),
-    ("child", _i4)])
+    ("child", _i4), ("pad0", _i4)])
 
 BVH_TRI_PACKET = register("BvhTriPacket", [
     ("p0x", _f4), ("p0y", _f4), ("p0z", _f4), ("p1x", _f4), ("p1y", _f4), ("p1z", _f4),
@@ -76,17 +76,32 @@ def _half_area(lo, hi):
     return e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0]
 
 
+def _half_area_t(lo, hi):
+    """Half surface area of boxes stored coordinate-first: lo, hi of shape (3, ...)."""
+    e = np.maximum(hi - lo, 0.0)
+    return e[0] * e[1] + e[1] * e[2] + e[2] * e[0]
+
+
+def _prefix(x, op):
+    """Inclusive scan along axis 1 of (3, BINS, S) with a few whole-row numpy ops (faster than
+    ufunc.accumulate along a middle axis)."""
+    out = x.copy()
+    for i in range(1, x.shape[1]):
+        op(out[:, i - 1], out[:, i], out=out[:, i])
+    return out
+
+
 def _build_binary(lo, hi, cen):
-    """Binary tree over triangle boxes. Returns a dict of per-node arrays (BFS order) and the permutation."""
+    """Binary tree over triangle boxes. Returns a dict of per-node arrays (BFS order), the permutation
+    (leaf order -> scene order) and the depth. Every level is processed with whole-array numpy ops."""
     T = lo.shape[0]
+    loT, hiT, cenT = (np.ascontiguousarray(a.T) for a in (lo, hi, cen))   # (3, T)
     perm = np.arange(T, dtype=np.int64)
-    # per node: start, count, lo, hi, left, right ; nodes of the current level
     lv_start = np.zeros(1, np.int64)
     lv_count = np.array([T], np.int64)
     lv_id = np.zeros(1, np.int64)
     next_id = 1
     N_start, N_count, N_lo, N_hi, N_left, N_right, N_id = [], [], [], [], [], [], []
-    depth = 0
     level = 0
     while lv_start.size:
         K = lv_start.size
@@ -94,57 +109,64 @@ def _build_binary(lo, hi, cen):
         np.cumsum(lv_count[:-1], out=offs[1:])
         E = int(lv_count.sum())
         # element positions in perm of all nodes of this level (ranges are disjoint)
-        pos = np.repeat(lv_start - offs, lv_count) + np.arange(E, dtype=np.int64)
+        if K == 1:
+            pos = np.arange(lv_start[0], lv_start[0] + E, dtype=np.int64)
+        else:
+            pos = np.repeat(lv_start - offs, lv_count) + np.arange(E, dtype=np.int64)
         p = perm[pos]
-        plo, phi = lo[p], hi[p]
-        nlo = np.minimum.reduceat(plo, offs, axis=0)
-        nhi = np.maximum.reduceat(phi, offs, axis=0)
+        plo, phi = loT[:, p], hiT[:, p]
+        nlo = np.minimum.reduceat(plo, offs, axis=1).T
+        nhi = np.maximum.reduceat(phi, offs, axis=1).T
         left = np.full(K, -1, np.int64)
         right = np.full(K, -1, np.int64)
         split = lv_count > LEAF_SIZE
         if split.any():
-            # --- restrict to the nodes that are split
             sk = np.flatnonzero(split)
             S = sk.size
             s_count = lv_count[sk]
             s_offs = np.zeros(S, np.int64)
             np.cumsum(s_count[:-1], out=s_offs[1:])
-            emask = np.repeat(split, lv_count)
-            sp = p[emask]
-            spos = pos[emask]
-            slo, shi = plo[emask], phi[emask]
-            scen = cen[sp]
+            if S == K:
+                sp, slo, shi = p, plo, phi
+            else:
+                emask = np.repeat(split, lv_count)
+                sp, slo, shi = p[emask], plo[:, emask], phi[:, emask]
+            scen = cenT[:, sp]
             ES = sp.size
             nid = np.repeat(np.arange(S, dtype=np.int64), s_count)
-            cmin = np.minimum.reduceat(scen, s_offs, axis=0)
-            cmax = np.maximum.reduceat(scen, s_offs, axis=0)
+            cmin = np.minimum.reduceat(scen, s_offs, axis=1)
+            cmax = np.maximum.reduceat(scen, s_offs, axis=1)
             ext = cmax - cmin
             scale = np.where(ext > 0, BINS / np.where(ext > 0, ext, 1), 0).astype(np.float32)
-            b = ((scen - cmin[nid]) * scale[nid]).astype(np.int64)
-            np.clip(b, 0, BINS - 1, out=b)
+            b = np.empty((3, ES), np.int64)
+            for ax in range(3):
+                bf = (scen[ax] - cmin[ax][nid]) * scale[ax][nid]
+                np.clip(bf, 0, BINS - 1, out=bf)
+                b[ax] = bf.astype(np.int64)
             best_cost = np.full(S, np.inf)
             best_axis = np.zeros(S, np.int64)
             best_bin = np.zeros(S, np.int64)
+            cols = np.arange(S)
             for ax in range(3):
-                key = nid * BINS + b[:, ax]
-                cnt = np.bincount(key, minlength=S * BINS).reshape(S, BINS)
-                blo = np.full((3, S * BINS), np.inf, np.float32)
-                bhi = np.full((3, S * BINS), -np.inf, np.float32)
+                key = b[ax] * S + nid          # bin-major: the sweeps below run along the bin axis
+                cnt = np.bincount(key, minlength=S * BINS).reshape(BINS, S)
+                blo = np.full((3, BINS * S), np.inf, np.float32)
+                bhi = np.full((3, BINS * S), -np.inf, np.float32)
                 for j in range(3):
-                    np.minimum.at(blo[j], key, slo[:, j])
-                    np.maximum.at(bhi[j], key, shi[:, j])
-                blo = blo.T.reshape(S, BINS, 3)
-                bhi = bhi.T.reshape(S, BINS, 3)
-                llo = np.minimum.accumulate(blo, axis=1)[:, :-1]
-                lhi = np.maximum.accumulate(bhi, axis=1)[:, :-1]
-                rlo = np.minimum.accumulate(blo[:, ::-1], axis=1)[:, ::-1][:, 1:]
-                rhi = np.maximum.accumulate(bhi[:, ::-1], axis=1)[:, ::-1][:, 1:]
-                lc = np.cumsum(cnt, axis=1)[:, :-1]
-                rc = s_count[:, None] - lc
-                cost = _half_area(llo, lhi) * lc + _half_area(rlo, rhi) * rc
-                cost = np.where((lc > 0) & (rc > 0), cost, np.inf)
-                j = np.argmin(cost, axis=1)
-                c = cost[np.arange(S), j]
+                    np.minimum.at(blo[j], key, slo[j])
+                    np.maximum.at(bhi[j], key, shi[j])
+                blo = blo.reshape(3, BINS, S)
+                bhi = bhi.reshape(3, BINS, S)
+                llo = _prefix(blo, np.minimum)[:, :-1]
+                lhi = _prefix(bhi, np.maximum)[:, :-1]
+                rlo = _prefix(blo[:, ::-1], np.minimum)[:, ::-1][:, 1:]
+                rhi = _prefix(bhi[:, ::-1], np.maximum)[:, ::-1][:, 1:]
+                lc = np.cumsum(cnt, axis=0)[:-1]
+                rc = s_count[None, :] - lc
+                cost = _half_area_t(llo, lhi) * lc + _half_area_t(rlo, rhi) * rc
+                cost = np.where((lc > 0) & (rc > 0), cost, np.inf)   # (BINS - 1, S)
+                j = np.argmin(cost, axis=0)
+                c = cost[j, cols]
                 better = c < best_cost
                 best_cost = np.where(better, c, best_cost)
                 best_axis = np.where(better, ax, best_axis)
@@ -153,9 +175,11 @@ def _build_binary(lo, hi, cen):
             need = np.ceil(np.log2(np.maximum(s_count / LEAF_SIZE, 1.0)))
             median = ~np.isfinite(best_cost) | (level + 1 + need >= MAX_BINARY_DEPTH)
             local = np.arange(ES, dtype=np.int64) - s_offs[nid]
-            goes_left = b[np.arange(ES), best_axis[nid]] <= best_bin[nid]
-            half = s_count // 2
-            goes_left = np.where(median[nid], local < half[nid], goes_left)
+            eax = best_axis[nid]
+            goes_left = b.ravel()[eax * ES + np.arange(ES)] <= best_bin[nid]
+            if median.any():
+                half = s_count // 2
+                goes_left = np.where(median[nid], local < half[nid], goes_left)
             cl = np.cumsum(goes_left)
             base = np.zeros(S, np.int64)
             base[1:] = cl[s_offs[1:] - 1]
@@ -171,12 +195,10 @@ def _build_binary(lo, hi, cen):
             ch_start = np.stack([s_start, s_start + n_left], 1).ravel()
             ch_count = np.stack([n_left, s_count - n_left], 1).ravel()
             ch_id = np.stack([ids_l, ids_l + 1], 1).ravel()
-            del spos
         else:
             ch_start = ch_count = ch_id = np.zeros(0, np.int64)
         N_start.append(lv_start); N_count.append(lv_count); N_lo.append(nlo); N_hi.append(nhi)
         N_left.append(left); N_right.append(right); N_id.append(lv_id)
-        depth = level
         level += 1
         lv_start, lv_count, lv_id = ch_start, ch_count, ch_id
     ids = np.concatenate(N_id)
@@ -184,7 +206,7 @@ def _build_binary(lo, hi, cen):
     nodes = {k: np.concatenate(v)[order] for k, v in
              (("start", N_start), ("count", N_count), ("lo", N_lo), ("hi", N_hi),
               ("left", N_left), ("right", N_right))}
-    return nodes, perm, depth + 1
+    return nodes, perm, level
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -241,7 +263,28 @@ def _collapse(bn, greedy=True):
         wdepth += 1
     slots = np.concatenate(all_slots)
     need = int(np.concatenate(all_need).max() + 3) if slots.size else 1
-    return slots, wdepth, need
+    return slots, wdepth, need, [a.shape[0] for a in all_slots]
+
+
+def _dfs_order(child, level_sizes):
+    """Depth-first preorder index of each wide node given in BFS order (levels contiguous), children in
+    slot order: a subtree then occupies a contiguous range, which keeps a traversal path's nodes close."""
+    W = child.shape[0]
+    bounds = np.concatenate([[0], np.cumsum(level_sizes)]).astype(np.int64)
+    inner = child > 0
+    size = np.ones(W, np.int64)
+    for L in range(len(level_sizes) - 1, -1, -1):
+        a, b = bounds[L], bounds[L + 1]
+        c, m = child[a:b], inner[a:b]
+        size[a:b] = 1 + np.where(m, size[np.where(m, c, 0)], 0).sum(1)
+    pre = np.zeros(W, np.int64)
+    for L in range(len(level_sizes)):
+        a, b = bounds[L], bounds[L + 1]
+        c, m = child[a:b], inner[a:b]
+        sub = np.where(m, size[np.where(m, c, 0)], 0)
+        cp = pre[a:b, None] + 1 + (np.cumsum(sub, 1) - sub)
+        pre[c[m]] = cp[m]
+    return pre
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -304,10 +347,10 @@ def _build_arrays(pos):
     hi = pos.max(axis=1)
     cen = 0.5 * (lo + hi)
     bn, perm, bdepth = _build_binary(lo, hi, cen)
-    slots, wdepth, need = _collapse(bn, greedy=True)
+    slots, wdepth, need, level_sizes = _collapse(bn, greedy=True)
     if need > STACK_SIZE:
         log.info("bvh: greedy collapse needs a stack of %d > %d; using the grandchildren collapse", need, STACK_SIZE)
-        slots, wdepth, need = _collapse(bn, greedy=False)
+        slots, wdepth, need, level_sizes = _collapse(bn, greedy=False)
         if need > STACK_SIZE:
             raise RuntimeError(f"bvh: traversal stack need {need} exceeds BVH_STACK_SIZE {STACK_SIZE}")
     W = slots.shape[0]
@@ -327,6 +370,12 @@ def _build_arrays(pos):
     child = np.zeros((W, 4), np.int64)
     sv = np.maximum(slots, 0)
     child = np.where(is_in, wide_of[sv], np.where(valid, -1 - packet_of[sv], 0))
+    # store the nodes in depth-first order
+    pre = _dfs_order(child, level_sizes)
+    child = np.where(is_in, pre[np.maximum(child, 0)], child)
+    inv = np.empty(W, np.int64)
+    inv[pre] = np.arange(W)
+    child, valid, sv = child[inv], valid[inv], sv[inv]
     nodes = np.zeros(W, BVH4_NODE)
     blo = np.where(valid[..., None], bn["lo"][sv], np.inf).astype(np.float32)
     bhi = np.where(valid[..., None], bn["hi"][sv], -np.inf).astype(np.float32)
@@ -361,7 +410,8 @@ def _cache_root(cache_dir):
 
 def geometry_key(pos: np.ndarray) -> str:
     h = hashlib.sha1()
-    h.update(f"bvh4-v{BUILD_VERSION}-bins{BINS}-leaf{LEAF_SIZE}-depth{MAX_BINARY_DEPTH}-{pos.shape}".encode())
+    h.update(f"bvh4-v{BUILD_VERSION}-bins{BINS}-leaf{LEAF_SIZE}-depth{MAX_BINARY_DEPTH}-stack{STACK_SIZE}-"
+             f"{BVH4_NODE.itemsize}-{BVH_TRI_PACKET.itemsize}-{pos.shape}".encode())
     h.update(np.ascontiguousarray(pos).tobytes())
     return h.hexdigest()
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import tempfile
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -48,6 +49,11 @@ class Chi2Result:
         return self.passed
 
 
+@lru_cache(maxsize=None)
+def _leggauss(order: int):
+    return np.polynomial.legendre.leggauss(order)
+
+
 # ---- grids ------------------------------------------------------------------------------------
 
 class SphereGrid:
@@ -74,7 +80,7 @@ class SphereGrid:
     def nodes(self, order: int, cells=None):
         """Quadrature nodes of the given flat cell indices (default all): (dirs (M, 3), weights (M,),
         cell index (M,)); the weights include dw = dz dphi."""
-        x, w = np.polynomial.legendre.leggauss(order)
+        x, w = _leggauss(order)
         cells = np.arange(self.n_theta * self.n_phi) if cells is None else np.asarray(cells)
         dz = (self.z1 - self.z0) / self.n_theta
         dp = 2 * np.pi / self.n_phi
@@ -105,7 +111,7 @@ class SquareGrid:
         return np.bincount(ij[:, 0] * self.n + ij[:, 1], minlength=self.n * self.n).reshape(self.shape)
 
     def nodes(self, order: int, cells=None):
-        x, w = np.polynomial.legendre.leggauss(order)
+        x, w = _leggauss(order)
         cells = np.arange(self.n * self.n) if cells is None else np.asarray(cells)
         h = 1.0 / self.n
         t = 0.5 * (x + 1)

@@ -6,6 +6,8 @@ Snell's law explicitly). Directions are ``(..., 3)`` arrays; local frames have z
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 MASK32 = np.uint64(0xFFFFFFFF)
@@ -181,6 +183,19 @@ def conductor_pdf(wo, wi, alpha):
     return np.where(ok, p, 0.0)
 
 
+@lru_cache(maxsize=None)
+def gauss_legendre(n: int):
+    """Gauss-Legendre nodes and weights on [-1, 1] (scipy's fast roots for large n)."""
+    try:
+        from scipy.special import roots_legendre
+        x, w = roots_legendre(n)
+    except ImportError:  # pragma: no cover
+        x, w = np.polynomial.legendre.leggauss(n)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
 def conductor_albedo(wo, alpha, eta=(0.0, 0.0, 0.0), k=(1.0, 1.0, 1.0), n=2000):
     """Directional albedo  E(wo) = integral of f cos_i over wi  of the GGX conductor, by Gauss-Legendre
     quadrature over the microfacet normal in the coordinates (xi, phi), xi the CDF of D(m) cos(theta_m)
@@ -189,10 +204,10 @@ def conductor_albedo(wo, alpha, eta=(0.0, 0.0, 0.0), k=(1.0, 1.0, 1.0), n=2000):
     wo = np.asarray(wo, float)
 
     def quad(nn):
-        x, w = np.polynomial.legendre.leggauss(nn)
+        x, w = gauss_legendre(nn)
         xi = 0.5 * (x + 1)
         wxi = 0.5 * w
-        xp, wp = np.polynomial.legendre.leggauss(2 * nn)
+        xp, wp = gauss_legendre(2 * nn)
         phi = np.pi * (xp + 1)
         wphi = np.pi * wp
         tan2 = alpha ** 2 * xi / (1 - xi)
