@@ -9,7 +9,8 @@ renders of `--spp` samples per pixel with different seeds; the median is reporte
 
 Msamples/s = width x height x spp / seconds. "wall" is the whole render call (ours: scene upload +
 launches + read-back; Mitsuba: mi.render incl. film development); "kernel" (ours only) is the time in
-the path-tracing launches. The ratio ours/Mitsuba uses wall time for both.
+the path-tracing launches; "Ms/CPU-s" divides by the process CPU time (all threads), the fairer figure
+on a machine shared with other jobs. Ratios ours/Mitsuba are given for wall, kernel and CPU time.
 
 --profile adds a breakdown of our time: the same render at max_segments 1, 2, 3, 5, 32 (Mitsuba at the
 same max_depth for comparison) and with ray counting compiled out (-D PT_COUNT_RAYS=0).
@@ -50,15 +51,17 @@ def bench_ours(scene, res, spp, runs, max_segments=None, defines=None):
     if defines:
         return _bench_ours_defines(scene, res, spp, runs, max_segments, defines)
     pyrender_pmc.render(scene, seed=999, **dict(kw, spp=max(1, spp // 8)))   # warm: build + BVH cache
-    walls, kerns, rays = [], [], []
+    walls, kerns, rays, cpus = [], [], [], []
     label = ""
     for k in range(runs):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         r = pyrender_pmc.render(scene, seed=k, **kw)
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         kerns.append(r.stats["seconds"]["kernels"])
         rays.append(r.stats["rays"] / r.stats["samples"])
         label = r.stats["device"]
+    bench_ours.cpu_seconds = statistics.median(cpus)
     return statistics.median(walls), statistics.median(kerns), statistics.mean(rays), label
 
 
@@ -100,11 +103,13 @@ def bench_mitsuba(scene, res, spp, runs, variant, max_depth=None):
         scene.max_segments = int(max_depth)
     ms = pm.load(scene, resolution=(res, res), spp=spp, variant=variant)
     pm.render(ms, spp=spp, seed=999)        # warm: JIT trace + compile
-    walls = []
+    walls, cpus = [], []
     for k in range(runs):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         pm.render(ms, spp=spp, seed=k)
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    bench_mitsuba.cpu_seconds = statistics.median(cpus)
     try:
         import drjit as dr
         threads = dr.thread_count()
@@ -127,16 +132,19 @@ def main(argv=None):
     print(f"Cornell box {a.res}x{a.res}, {a.spp} spp, median of {a.runs} warm runs; "
           f"max_segments {scene.max_segments}, rr_start {scene.rr_start}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     wall, kern, rps, dev = bench_ours(scene, a.res, a.spp, a.runs)
-    rows = [("ours pt", dev, wall, n / wall / 1e6, n / kern / 1e6, rps)]
+    c_ours = bench_ours.cpu_seconds
+    rows = [("ours pt", dev, wall, n / wall / 1e6, n / kern / 1e6, n / c_ours / 1e6, rps)]
     m = bench_mitsuba(scene, a.res, a.spp, a.runs, a.variant)
     if m is not None:
-        rows.append((f"mitsuba path", m[2], m[0], n / m[0] / 1e6, float("nan"), float("nan")))
-    print(f"{'renderer':<14} {'wall s':>7} {'Ms/s wall':>10} {'Ms/s kernel':>12} {'rays/sample':>12}  device")
-    for name, dv, w, r1, r2, rp in rows:
-        print(f"{name:<14} {w:7.3f} {r1:10.3f} {r2:12.3f} {rp:12.3f}  {dv}")
+        c_mi = bench_mitsuba.cpu_seconds
+        rows.append(("mitsuba path", m[2], m[0], n / m[0] / 1e6, float("nan"), n / c_mi / 1e6, float("nan")))
+    print(f"load average {os.getloadavg()[0]:.1f}")
+    print(f"{'renderer':<14} {'wall s':>7} {'Ms/s wall':>10} {'Ms/s kernel':>12} {'Ms/CPU-s':>9} {'rays/sample':>12}  device")
+    for name, dv, w, r1, r2, r3, rp in rows:
+        print(f"{name:<14} {w:7.3f} {r1:10.3f} {r2:12.3f} {r3:9.3f} {rp:12.3f}  {dv}")
     if m is not None:
-        print(f"ratio ours/Mitsuba (wall Msamples/s): {(n / wall) / (n / m[0]):.3f}   "
-              f"(kernel-only: {(n / kern) / (n / m[0]):.3f})")
+        print(f"ratio ours/Mitsuba: wall {m[0] / wall:.3f}, kernel-only {m[0] / kern:.3f}, "
+              f"per CPU-second {c_mi / c_ours:.3f}")
     if a.profile:
         pspp = max(1, a.spp // 4)
         pn = a.res * a.res * pspp
