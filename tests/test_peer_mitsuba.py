@@ -4,16 +4,18 @@ Both renderers estimate the same pixel integral (box filter of radius 0.5 px, ma
 rr_depth = rr_start, one-sided area light). Mitsuba gives no per-pixel variance, so every statistic
 uses the spread over K independent seeds of each renderer:
 
-* per 8x8 block and channel (64x64 image: 8x8 blocks x 3 channels = 192 comparisons) the block mean of
-  each seed image; Welch's t of the two K-sample means, mapped to the standard normal quantile of its
-  t-distribution (Welch-Satterthwaite degrees of freedom), so that small-K variance estimates do not
-  inflate the statistic; chi^2 = sum z^2 with 192 degrees of freedom, require p > 1e-3;
+* per 8x8 block (64x64 image: 64 blocks) the RGB block mean of each seed image; per block the
+  two-sample Hotelling T^2 of the two K-sample means (the channels of a block are strongly correlated,
+  so per-channel z^2 must not simply be added: on 400 random Mitsuba-vs-Mitsuba splits that sum
+  rejected 15 % at nominal 5 %), F-scaled and mapped to the chi^2_3 quantile with the same tail;
+  chi^2 = sum over blocks with 3 x 64 = 192 degrees of freedom, require p > 1e-3 (calibrated: 5.0 % /
+  1.0 % rejections at 5 % / 1 % on 400 null splits of Mitsuba images, 3 % / 0.75 % of ours);
 * the whole-image mean per channel, and the caustic under the glass sphere (pixels found as bright
-  floor in a separate pilot render of ours, never in the images compared), the same Welch test per
-  channel, two-sided p > 1e-3 each.
+  floor in a separate pilot render of ours, never in the images compared): Welch's t per channel
+  (Welch-Satterthwaite dof), two-sided p > 1e-3 each (calibrated on null splits as well).
 
 Each seed image has 64 x 64 x SPP samples; a block mean therefore averages 64 x SPP samples whose
-values are bounded (Russian roulette keeps beta <= 1/0.95 per step, the light is the only emitter),
+values are bounded in practice (roulette renormalises beta to ~1, MIS bounds the light terms),
 so the K per-seed block means are close to normal even in the caustic, where single samples are
 rare and ~60x brighter than the mean; K = 16 gives the variance estimate 30 degrees of freedom.
 

@@ -81,3 +81,29 @@ def test_red_wall_on_the_left(cbox):
     r = pp.render(cbox, spp=4, resolution=(64, 64), seed=2)
     left, right = r.image[16:48, :6].mean(axis=(0, 1)), r.image[16:48, -6:].mean(axis=(0, 1))
     assert left[0] > 2 * left[1] and right[1] > 2 * right[0]
+
+
+def test_ctrl_c_writes_the_image_so_far(tmp_path):
+    import signal
+    import time
+    out = tmp_path / "interrupted"
+    p = subprocess.Popen([sys.executable, "-m", "pyrender_pmc.cli", "render", "-o", str(out), "--spp", "1000000",
+                          "--resolution", "48x48"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # wait until the progress bar reports samples, then interrupt
+    buf = ""
+    t0 = time.time()
+    while time.time() - t0 < 60:
+        ch = p.stderr.read(1)
+        if not ch:
+            break
+        buf += ch
+        if "Msamples/s" in buf:
+            break
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 130, buf + stderr
+    assert "interrupted" in stdout
+    img = pp.read_image(out.with_suffix(".exr"))
+    assert img.shape == (48, 48, 3) and np.isfinite(img).all() and img.mean() > 0
+    assert out.with_suffix(".png").exists()

@@ -38,10 +38,20 @@ class PathTracer:
     def run(self, spp: int) -> float:
         """Add ``spp`` samples per pixel (one launch); returns the launch's seconds."""
         t0 = time.perf_counter()
-        self.kernel(self.ctx.queue, (self.n_pixels,), None, *self._scene_args,
-                    np.uint32(self.seed), np.uint32(self.samples_per_pixel), np.int32(spp),
-                    self.film_sum, self.film_sum2, self.ray_count)
-        self.ctx.queue.finish()
+        enqueued = False
+        try:
+            self.kernel(self.ctx.queue, (self.n_pixels,), None, *self._scene_args,
+                        np.uint32(self.seed), np.uint32(self.samples_per_pixel), np.int32(spp),
+                        self.film_sum, self.film_sum2, self.ray_count)
+            enqueued = True
+            self.ctx.queue.finish()
+        except KeyboardInterrupt:
+            # Ctrl-C: a launch already enqueued still adds its samples to the film, so wait for it and
+            # count them; otherwise the image would be normalised by too few samples
+            if enqueued:
+                self.ctx.queue.finish()
+                self.samples_per_pixel += spp
+            raise
         dt = time.perf_counter() - t0
         self.samples_per_pixel += spp
         self.seconds += dt
