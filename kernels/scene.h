@@ -25,6 +25,9 @@
     const __global float4 *tri_n,          /* 3 per triangle shading normals, w = 1 if present else 0 */ \
     const __global int *tri_mat,           \
     const __global int *tri_light,         /* emitter index, or -1 */ \
+    const __global float2 *tri_uv,         /* 3 per triangle texture coordinates */ \
+    const __global float4 *tex_texels,     /* all texture images, linear rgb */ \
+    const __global TextureInfo *tex_info,  \
     const __global float4 *spheres,        /* centre xyz, radius w */ \
     const __global int *sphere_mat,        \
     const __global Material *materials,    \
@@ -32,7 +35,7 @@
     const __global Camera *camera,         \
     const __global SceneInfo *scene_info
 
-#define SCENE_ARGS BVH_ARGS, tri_v, tri_n, tri_mat, tri_light, spheres, sphere_mat, materials, lights, \
+#define SCENE_ARGS BVH_ARGS, tri_v, tri_n, tri_mat, tri_light, tri_uv, tex_texels, tex_info, spheres, sphere_mat, materials, lights, \
     camera, scene_info
 
 typedef struct {
@@ -42,6 +45,9 @@ typedef struct {
     const __global float4 *tri_n;
     const __global int *tri_mat;
     const __global int *tri_light;
+    const __global float2 *tri_uv;
+    const __global float4 *tex_texels;
+    const __global TextureInfo *tex_info;
     const __global float4 *spheres;
     const __global int *sphere_mat;
     const __global Material *materials;
@@ -55,6 +61,7 @@ inline SceneData scene_bind(SCENE_PARAMS) {
     SceneData s;
     s.bvh_nodes = bvh_nodes; s.bvh_tris = bvh_tris;
     s.tri_v = tri_v; s.tri_n = tri_n; s.tri_mat = tri_mat; s.tri_light = tri_light;
+    s.tri_uv = tri_uv; s.tex_texels = tex_texels; s.tex_info = tex_info;
     s.spheres = spheres; s.sphere_mat = sphere_mat; s.materials = materials; s.lights = lights;
     s.camera = camera;
     s.n_triangles = scene_info->n_triangles; s.n_spheres = scene_info->n_spheres;
@@ -71,6 +78,38 @@ typedef struct {
     float t, u, v;
     int prim, material, light;
 } SurfaceHit;
+
+/* ---- materials and textures ---------------------------------------------------------------- */
+/* bilinear lookup with wrap-around (repeat) addressing; (s, t) = texture uv, t = 1 is row 0 */
+inline float3 texture_lookup(const SceneData *sd, int tex, float2 st) {
+    TextureInfo ti = sd->tex_info[tex];
+    float x = (st.x - floor(st.x)) * (float)ti.width - 0.5f;
+    float y = (1.0f - (st.y - floor(st.y))) * (float)ti.height - 0.5f;
+    float fx = floor(x), fy = floor(y);
+    float ax = x - fx, ay = y - fy;
+    int x0 = (int)fx, y0 = (int)fy;
+    int x1 = x0 + 1, y1 = y0 + 1;
+    x0 = ((x0 % ti.width) + ti.width) % ti.width;   x1 = ((x1 % ti.width) + ti.width) % ti.width;
+    y0 = ((y0 % ti.height) + ti.height) % ti.height; y1 = ((y1 % ti.height) + ti.height) % ti.height;
+    const __global float4 *t = sd->tex_texels + ti.offset;
+    float3 c00 = t[y0 * ti.width + x0].xyz, c10 = t[y0 * ti.width + x1].xyz;
+    float3 c01 = t[y1 * ti.width + x0].xyz, c11 = t[y1 * ti.width + x1].xyz;
+    return (1.0f - ay) * ((1.0f - ax) * c00 + ax * c10) + ay * ((1.0f - ax) * c01 + ax * c11);
+}
+
+/* texture coordinates of a point on primitive `prim` with barycentrics (u, v) (spheres: their uv) */
+inline float2 surface_uv(const SceneData *sd, int prim, float u, float v) {
+    if (prim >= sd->n_triangles) return (float2)(u, v);
+    return (1.0f - u - v) * sd->tri_uv[3 * prim] + u * sd->tri_uv[3 * prim + 1] + v * sd->tri_uv[3 * prim + 2];
+}
+
+/* The material at a surface point, as a private copy with its texture (if any) applied to albedo.
+ * Every BSDF call goes through this, so textured reflectance is the same for all kernels. */
+inline Material surface_material(const SceneData *sd, int material, int prim, float u, float v) {
+    Material m = sd->materials[material];
+    if (m.texture >= 0) m.albedo = (float4)(texture_lookup(sd, m.texture, surface_uv(sd, prim, u, v)), 0.0f);
+    return m;
+}
 
 /* ---- analytic spheres ----------------------------------------------------------------------- */
 inline bool sphere_intersect(float4 sph, float3 o, float3 d, float tmin, float tmax, float *t_out) {
@@ -191,6 +230,7 @@ typedef struct {
     float3 p, n, radiance;
     float pdf_area;   /* of choosing this point: pmf(light) / area */
     int light, prim;
+    int two_sided;
 } LightSample;
 
 /* choose an emitting triangle by power (binary search of the CDF), then a point uniformly on it */
@@ -209,6 +249,7 @@ inline bool sample_light(const SceneData *s, float3 u, LightSample *ls) {
     ls->pdf_area = L->pmf / L->n.w;
     ls->light = lo;
     ls->prim = L->prim;
+    ls->two_sided = L->two_sided;
     return ls->pdf_area > 0.0f;
 }
 
@@ -217,10 +258,17 @@ inline float light_pdf_area(const SceneData *s, int light) {
     return L->pmf / L->n.w;
 }
 
-/* radiance leaving light `light` toward direction w (one-sided) */
+/* radiance leaving light `light` toward direction w (one-sided: on the normal's side only) */
 inline float3 light_emitted(const SceneData *s, int light, float3 w) {
     const __global EmissiveTri *L = &s->lights[light];
-    return dot(w, L->n.xyz) > 0.0f ? L->radiance.xyz : (float3)(0.0f);
+    float c = dot(w, L->n.xyz);
+    return (c > 0.0f || (L->two_sided && c < 0.0f)) ? L->radiance.xyz : (float3)(0.0f);
+}
+
+/* cosine at a sampled light point toward direction w (from the light), 0 where it does not emit */
+inline float light_cosine(const LightSample *ls, float3 w) {
+    float c = dot(w, ls->n);
+    return ls->two_sided ? fabs(c) : fmax(c, 0.0f);
 }
 
 /* ---- path-space helpers for the MCMC kernels ------------------------------------------------ */
@@ -261,11 +309,15 @@ inline float3 connect(const SceneData *s, const PathVertex *a, float3 wa_prev, c
         fa = a_cam ? (float3)(1.0f) : light_emitted(s, a->light, w);
         cos_a = a_cam ? 1.0f : fabs(dot(a->ng.xyz, w));
     } else {
-        fa = bsdf_eval(&s->materials[a->material], wa_prev, w, a->ns.xyz, a->ng.xyz, mode);
+        Material ma = surface_material(s, a->material, a->prim, a->u, a->v);
+        fa = bsdf_eval(&ma, wa_prev, w, a->ns.xyz, a->ng.xyz, mode);
         cos_a = fabs(dot(a->ns.xyz, w));
     }
     if (b_end) fb = b_cam ? (float3)(1.0f) : light_emitted(s, b->light, -w);
-    else fb = bsdf_eval(&s->materials[b->material], -w, wb_next, b->ns.xyz, b->ng.xyz, mode);
+    else {
+        Material mb = surface_material(s, b->material, b->prim, b->u, b->v);
+        fb = bsdf_eval(&mb, -w, wb_next, b->ns.xyz, b->ng.xyz, mode);
+    }
     float cos_b = b_cam ? 1.0f : fabs(dot(b->ng.xyz, w));
     float3 r = fa * fb * (cos_a * cos_b / len2);
     if (!(max3(r) > 0.0f)) return (float3)(0.0f);
@@ -280,7 +332,8 @@ inline float3 connect(const SceneData *s, const PathVertex *a, float3 wa_prev, c
  * reflection asked to refract). */
 inline bool bounce(const SceneData *s, const PathVertex *v, float3 w_in, int mode, float3 *w_out, float3 *throughput) {
     int lobe = (v->flags & VTX_REFRACT) ? BSDF_LOBE_REFRACT : BSDF_LOBE_REFLECT;
-    return specular_bounce(&s->materials[v->material], w_in, v->ns.xyz, v->ng.xyz, lobe, mode, w_out, throughput);
+    Material m = surface_material(s, v->material, v->prim, v->u, v->v);
+    return specular_bounce(&m, w_in, v->ns.xyz, v->ng.xyz, lobe, mode, w_out, throughput);
 }
 
 /* fill a PathVertex from a surface hit; wo = direction toward the previous (eye-side) vertex */

@@ -25,11 +25,15 @@ def register(name: str, dtype: np.dtype) -> np.dtype:
 
 MATERIAL = register("Material", [
     ("type", np.int32), ("flags", np.int32), ("ior", np.float32), ("alpha", np.float32),
-    ("albedo", f4), ("eta", f4), ("k", f4)])
+    ("albedo", f4), ("eta", f4), ("k", f4),
+    ("texture", np.int32), ("pad0", np.int32), ("pad1", np.int32), ("pad2", np.int32)])
+
+TEXTURE_INFO = register("TextureInfo", [
+    ("offset", np.int32), ("width", np.int32), ("height", np.int32), ("pad0", np.int32)])
 
 EMISSIVE_TRI = register("EmissiveTri", [
     ("p0", f4), ("p1", f4), ("p2", f4), ("radiance", f4), ("n", f4),
-    ("cdf", np.float32), ("pmf", np.float32), ("prim", np.int32), ("pad0", np.int32)])
+    ("cdf", np.float32), ("pmf", np.float32), ("prim", np.int32), ("two_sided", np.int32)])
 
 CAMERA = register("Camera", [
     ("origin", f4), ("forward", f4), ("right", f4), ("up", f4),

@@ -66,14 +66,14 @@ inline float bsdf_shading_correction(float3 wo, float3 wi, float3 ns, float3 ng,
     return fabs(dot(wo, ns)) * fabs(dot(wi, ng)) / den;
 }
 
-bool bsdf_is_delta(const __global Material *m) {
+bool bsdf_is_delta(const Material *m) {
     return m->type == MAT_MIRROR || m->type == MAT_DIELECTRIC;
 }
 
 /* ---- rough conductor (local frame helpers) ------------------------------ */
 
 /* f (no cosine) of the GGX conductor for local wo, wi (both z > 0). */
-inline float3 conductor_f_local(const __global Material *m, float3 wo_l, float3 wi_l) {
+inline float3 conductor_f_local(const Material *m, float3 wo_l, float3 wi_l) {
     float alpha = fmax(m->alpha, GGX_ALPHA_MIN);
     float3 h = wo_l + wi_l;
     float hl = length(h);
@@ -85,7 +85,7 @@ inline float3 conductor_f_local(const __global Material *m, float3 wo_l, float3 
     return m->albedo.xyz * F * (D * G / (4.0f * wo_l.z * wi_l.z));  /* albedo = the scene's tint (default 1) */
 }
 
-inline float conductor_pdf_local(const __global Material *m, float3 wo_l, float3 wi_l) {
+inline float conductor_pdf_local(const Material *m, float3 wo_l, float3 wi_l) {
     float alpha = fmax(m->alpha, GGX_ALPHA_MIN);
     float3 h = wo_l + wi_l;
     float hl = length(h);
@@ -106,7 +106,7 @@ inline bool bsdf_reflect_valid(float3 wo, float3 wi, float3 ns, float3 ng, float
 
 /* ---- evaluation --------------------------------------------------------- */
 
-float3 bsdf_eval(const __global Material *m, float3 wo, float3 wi, float3 ns, float3 ng, int mode) {
+float3 bsdf_eval(const Material *m, float3 wo, float3 wi, float3 ns, float3 ng, int mode) {
     if (m->type != MAT_DIFFUSE && m->type != MAT_CONDUCTOR) return (float3)(0.0f);
     float3 n;
     if (!bsdf_reflect_valid(wo, wi, ns, ng, &n)) return (float3)(0.0f);
@@ -121,7 +121,7 @@ float3 bsdf_eval(const __global Material *m, float3 wo, float3 wi, float3 ns, fl
     return f * bsdf_shading_correction(wo, wi, ns, ng, mode);
 }
 
-float bsdf_pdf(const __global Material *m, float3 wo, float3 wi, float3 ns, float3 ng) {
+float bsdf_pdf(const Material *m, float3 wo, float3 wi, float3 ns, float3 ng) {
     if (m->type != MAT_DIFFUSE && m->type != MAT_CONDUCTOR) return 0.0f;
     float3 n;
     if (!bsdf_reflect_valid(wo, wi, ns, ng, &n)) return 0.0f;
@@ -137,7 +137,7 @@ float bsdf_pdf(const __global Material *m, float3 wo, float3 wi, float3 ns, floa
  * mirror reflect: albedo; dielectric reflect: F albedo; refract: (1 - F) albedo (/ eta^2 in radiance
  * mode); times the shading-normal correction in importance mode. Also returns the probability with
  * which bsdf_sample picks this lobe (F, 1 - F or 1). */
-inline bool specular_lobe(const __global Material *m, float3 wo, float3 ns, float3 ng, int lobe, int mode,
+inline bool specular_lobe(const Material *m, float3 wo, float3 ns, float3 ng, int lobe, int mode,
                           float3 *wi, float3 *throughput, float *select_pdf) {
     float s = bsdf_side(wo, ng);
     if (dot(wo, ng) == 0.0f) return false;
@@ -177,7 +177,7 @@ inline bool specular_lobe(const __global Material *m, float3 wo, float3 ns, floa
     return true;
 }
 
-bool specular_bounce(const __global Material *m, float3 wo, float3 ns, float3 ng, int lobe, int mode,
+bool specular_bounce(const Material *m, float3 wo, float3 ns, float3 ng, int lobe, int mode,
                      float3 *wi, float3 *throughput) {
     float sel;
     return specular_lobe(m, wo, ns, ng, lobe, mode, wi, throughput, &sel);
@@ -185,7 +185,7 @@ bool specular_bounce(const __global Material *m, float3 wo, float3 ns, float3 ng
 
 /* ---- sampling ----------------------------------------------------------- */
 
-bool bsdf_sample(const __global Material *m, float3 wo, float3 ns, float3 ng, float3 u, int mode, BsdfSample *s) {
+bool bsdf_sample(const Material *m, float3 wo, float3 ns, float3 ng, float3 u, int mode, BsdfSample *s) {
     s->wi = (float3)(0.0f);
     s->weight = (float3)(0.0f);
     s->pdf_solid_angle = 0.0f;

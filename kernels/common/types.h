@@ -31,11 +31,21 @@ typedef struct {
     float4 albedo;    /* diffuse reflectance, or specular tint of mirror/dielectric (rgb, w unused) */
     float4 eta;       /* conductor: real part of the complex IOR (rgb) */
     float4 k;         /* conductor: imaginary part (rgb) */
+    int   texture;    /* index of an image replacing albedo (diffuse reflectance), -1 = none */
+    int   pad0, pad1, pad2;
 } Material;
+
+/* One record per texture image: texels[offset + y * width + x], row 0 = top (v = 1). */
+typedef struct {
+    int offset;
+    int width;
+    int height;
+    int pad0;
+} TextureInfo;
 
 /* ---- lights ----------------------------------------------------------- */
 /* One record per emitting triangle. Lights are one-sided diffuse area lights:
- * they emit on the side of the triangle's geometric normal. A light is chosen
+ * they emit on the side of the triangle's geometric normal (both sides when two_sided). A light is chosen
  * with probability proportional to its power (area x luminance of radiance),
  * from the CDF `cdf`, then a point uniformly on its area. */
 typedef struct {
@@ -47,7 +57,7 @@ typedef struct {
     float  cdf;       /* inclusive CDF of the light-selection distribution */
     float  pmf;       /* probability of choosing this light */
     int    prim;      /* triangle index in scene order */
-    int    pad0;
+    int    two_sided; /* 1: emits on both sides */
 } EmissiveTri;
 
 /* ---- camera ----------------------------------------------------------- */
@@ -117,9 +127,11 @@ typedef struct {
 /* ---- layout self-test field list -------------------------------------- */
 #define LAYOUT_FIELDS(X) \
     X(Material, type) X(Material, flags) X(Material, ior) X(Material, alpha) \
-    X(Material, albedo) X(Material, eta) X(Material, k) \
+    X(Material, albedo) X(Material, eta) X(Material, k) X(Material, texture) \
+    X(TextureInfo, offset) X(TextureInfo, width) X(TextureInfo, height) \
     X(EmissiveTri, p0) X(EmissiveTri, p1) X(EmissiveTri, p2) X(EmissiveTri, radiance) \
     X(EmissiveTri, n) X(EmissiveTri, cdf) X(EmissiveTri, pmf) X(EmissiveTri, prim) \
+    X(EmissiveTri, two_sided) \
     X(Camera, origin) X(Camera, forward) X(Camera, right) X(Camera, up) \
     X(Camera, tan_half_fov) X(Camera, aspect) X(Camera, width) X(Camera, height) \
     X(Camera, image_plane_area) \
@@ -132,7 +144,7 @@ typedef struct {
     X(PathHeader, pool) X(PathHeader, R) X(PathHeader, energy) \
     BVH_LAYOUT_FIELDS(X)
 
-#define LAYOUT_STRUCTS(X) X(Material) X(EmissiveTri) X(Camera) X(SceneInfo) X(PathVertex) X(PathHeader) \
+#define LAYOUT_STRUCTS(X) X(Material) X(TextureInfo) X(EmissiveTri) X(Camera) X(SceneInfo) X(PathVertex) X(PathHeader) \
     BVH_LAYOUT_STRUCTS(X)
 
 #endif

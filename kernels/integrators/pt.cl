@@ -56,7 +56,8 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
             }
         }
         if (seg == s->max_segments) break;
-        const __global Material *m = &s->materials[h.material];
+        Material mat = surface_material(s, h.material, h.prim, h.u, h.v);
+        const Material *m = &mat;
         if (m->type == MAT_NULL_BSDF) break;
         Rng r = rng_init(seed, RNG_PURPOSE_BSDF, path_id, (uint)seg);
         float4 u0 = rng_next4(&r);
@@ -70,7 +71,7 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
                 float dist2 = dot(dl, dl);
                 float dist = sqrt(dist2);
                 float3 wi = dl / dist;
-                float cos_l = -dot(wi, ls.n);
+                float cos_l = light_cosine(&ls, -wi);
                 if (cos_l > 0.0f) {
                     float3 f = bsdf_eval(m, wo, wi, h.ns, h.ng, TRANSPORT_RADIANCE) * fabs(dot(wi, h.ns));
                     if (max3(f) > 0.0f) {

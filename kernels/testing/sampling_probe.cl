@@ -67,7 +67,8 @@ __kernel void fresnel_probe(__global const float *cos_i, float eta_d, float4 eta
 __kernel void bsdf_samples(__global const Material *mats, int mat, __global const float4 *frame, int mode,
                            uint seed, uint step, __global float *out) {
     size_t i = get_global_id(0);
-    const __global Material *m = mats + mat;
+    Material mat_copy = mats[mat];  /* the BSDF API takes private copies (textures override albedo) */
+    const Material *m = &mat_copy;
     Rng r = rng_init(seed, RNG_PURPOSE_BSDF, (ulong)i, step);
     float4 u = rng_next4(&r);
     float3 wo = frame[0].xyz, ns = frame[1].xyz, ng = frame[2].xyz;
@@ -91,7 +92,8 @@ __kernel void bsdf_samples(__global const Material *mats, int mat, __global cons
 __kernel void bsdf_eval_pdf(__global const Material *mats, int mat, __global const float4 *wo,
                             __global const float4 *wi, float4 ns, float4 ng, int mode, __global float4 *out) {
     size_t i = get_global_id(0);
-    const __global Material *m = mats + mat;
+    Material mat_copy = mats[mat];  /* the BSDF API takes private copies (textures override albedo) */
+    const Material *m = &mat_copy;
     float3 f = bsdf_eval(m, wo[i].xyz, wi[i].xyz, ns.xyz, ng.xyz, mode);
     float p = bsdf_pdf(m, wo[i].xyz, wi[i].xyz, ns.xyz, ng.xyz);
     out[i] = (float4)(f, p);
@@ -103,7 +105,8 @@ __kernel void specular_probe(__global const Material *mats, int mat, __global co
                              __global float4 *out) {
     size_t i = get_global_id(0);
     float3 wi = (float3)(0.0f), tp = (float3)(0.0f);
-    bool ok = specular_bounce(mats + mat, wo[i].xyz, ns[i].xyz, ng[i].xyz, lobe, mode, &wi, &tp);
+    Material m = mats[mat];
+    bool ok = specular_bounce(&m, wo[i].xyz, ns[i].xyz, ng[i].xyz, lobe, mode, &wi, &tp);
     out[2 * i] = (float4)(wi, ok ? 1.0f : 0.0f);
     out[2 * i + 1] = (float4)(tp, 0.0f);
 }

@@ -32,7 +32,29 @@ def material_records(scene: Scene) -> np.ndarray:
         out[i]["albedo"][:3] = m.albedo
         out[i]["eta"][:3] = m.eta
         out[i]["k"][:3] = m.k
+        if m.texture >= len(scene.textures):
+            raise SceneError(f"material {m.name!r} refers to texture {m.texture} but the scene has "
+                             f"{len(scene.textures)}", file=scene.source, field=f"materials.{m.name}")
+        out[i]["texture"] = m.texture
     return out
+
+
+def texture_records(scene: Scene):
+    """(TextureInfo records, texels float4) for every texture image, concatenated row-major."""
+    info = np.zeros(max(len(scene.textures), 1), layout.TEXTURE_INFO)
+    chunks, offset = [], 0
+    for i, img in enumerate(scene.textures):
+        img = np.asarray(img, np.float32)
+        if img.ndim == 2:
+            img = img[..., None]
+        h, w = img.shape[:2]
+        t = np.zeros((h * w, 4), np.float32)
+        t[:, :3] = img.reshape(h * w, -1)[:, :3] if img.shape[2] >= 3 else np.repeat(img.reshape(h * w, 1), 3, 1)
+        info[i] = (offset, w, h, 0)
+        chunks.append(t)
+        offset += h * w
+    texels = np.concatenate(chunks) if chunks else np.zeros((1, 4), np.float32)
+    return info, texels
 
 
 def light_records(scene: Scene):
@@ -64,6 +86,9 @@ def light_records(scene: Scene):
     rec["cdf"] = cdf
     rec["pmf"] = pmf
     rec["prim"] = idx
+    if scene.tri_two_sided is not None:
+        # selection stays ∝ area x luminance (any pmf > 0 on every light is unbiased)
+        rec["two_sided"] = np.asarray(scene.tri_two_sided, bool)[idx].astype(np.int32)
     tri_light[idx] = np.arange(idx.size, dtype=np.int32)
     return rec, tri_light
 
@@ -83,6 +108,11 @@ def camera_record(scene: Scene, resolution=None) -> np.ndarray:
         raise SceneError("camera 'up' is parallel to the view direction", file=scene.source, field="camera.up")
     right /= nr
     up = np.cross(right, fwd)
+    if c.handedness == "left":      # mirrored image (pbrt's left-handed camera)
+        right = -right
+    elif c.handedness != "right":
+        raise SceneError(f"handedness must be 'right' or 'left', got {c.handedness!r}", file=scene.source,
+                         field="camera.handedness")
     rec = np.zeros(1, layout.CAMERA)
     rec["origin"][0, :3] = origin
     rec["forward"][0, :3] = fwd
@@ -129,6 +159,8 @@ class DeviceScene:
         self.camera = camera_record(scene, resolution)
         self.width, self.height = int(self.camera["width"][0]), int(self.camera["height"][0])
         self.materials = material_records(scene)
+        tex_info, texels = texture_records(scene)
+        tri_uv = np.ascontiguousarray(scene.uvs, np.float32).reshape(-1, 2) if T else np.zeros((1, 2), np.float32)
         pts = [scene.positions.reshape(-1, 3)]
         if scene.n_spheres:
             pts.append(scene.spheres[:, :3] + scene.spheres[:, 3:4])
@@ -149,6 +181,7 @@ class DeviceScene:
         self._buffers = [
             nodes_buf, tris_buf,
             buf(tri_v), buf(tri_n), buf(scene.tri_material.astype(np.int32)), buf(tri_light),
+            buf(tri_uv), buf(texels), buf(tex_info),
             buf(spheres), buf(scene.sphere_material.astype(np.int32)),
             buf(self.materials), buf(self.lights), buf(self.camera), buf(self.info),
         ]

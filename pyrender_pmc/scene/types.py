@@ -27,6 +27,8 @@ class MaterialDesc:
     alpha: float = 0.0             # conductor: GGX alpha
     eta: tuple = (0.0, 0.0, 0.0)   # conductor complex IOR, real part
     k: tuple = (0.0, 0.0, 0.0)     # conductor complex IOR, imaginary part
+    texture: int = -1              # index into Scene.textures: an image that replaces `albedo` (diffuse
+                                   # reflectance) at each hit, looked up bilinearly at the triangle's uv; -1 = none
 
     @property
     def specular(self) -> bool:
@@ -42,6 +44,9 @@ class CameraDesc:
     fov: float                     # full vertical field of view, degrees
     width: int
     height: int
+    handedness: str = "right"      # "right": image right = normalize(forward x up) (our convention);
+                                   # "left": mirrored, image right = up x forward (pbrt's left-handed
+                                   # camera, so imported pbrt scenes render as pbrt renders them)
 
 
 @dataclass
@@ -70,6 +75,8 @@ class Scene:
     max_segments: int = 32         # maximum path length in segments (camera ray and emitter edge included)
     rr_start: int = 5              # Russian roulette from this many segments on
     shapes: list = field(default_factory=list)   # [ShapeInfo]
+    textures: list = field(default_factory=list)  # [np.ndarray HxWx3 float32, linear], row 0 = top (v = 1)
+    tri_two_sided: Optional[np.ndarray] = None   # (T,) bool: emitter emits on both sides; None = all one-sided
     source: Optional[str] = None   # scene file, if loaded from one
     warnings: list = field(default_factory=list)
 
