@@ -250,6 +250,26 @@ def test_watertight_box_axis_aligned(ctx):
             np.testing.assert_allclose(t, 1 - s * P[:, ax], atol=1e-6)
 
 
+def _inside_by_parity(tris, points):
+    """Point-in-closed-mesh by counting Moller-Trumbore crossings of a slightly tilted ray (float64)."""
+    d = np.array([1.0, 0.1234567, 0.0765432])
+    d /= np.linalg.norm(d)
+    p0, e1, e2 = tris[:, 0], tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
+    h = np.cross(d, e2)
+    a = np.einsum("ij,ij->i", e1, h)
+    out = []
+    for o in points:
+        s = o - p0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.einsum("ij,ij->i", s, h) / a
+            q = np.cross(s, e1)
+            v = (q @ d) / a
+            t = np.einsum("ij,ij->i", e2, q) / a
+        hit = (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+        out.append(np.count_nonzero(hit) % 2 == 1)
+    return np.array(out)
+
+
 def test_watertight_bunny(ctx):
     trimesh = pytest.importorskip("trimesh")
     path = MESHES / "stanford_bunny_7k_watertight.off"
@@ -259,8 +279,8 @@ def test_watertight_bunny(ctx):
     assert m.is_watertight
     c = m.vertices.mean(0)
     cands = c + (m.extents * 0.15) * np.random.default_rng(1).uniform(-1, 1, (30, 3))
-    # inside test by parity of crossings with our own caster along +x would be circular; use trimesh's
-    inside = cands[m.contains(cands)][:3]
+    # inside test by the parity of crossings with ALL triangles (float64 numpy, no BVH, no rtree)
+    inside = cands[_inside_by_parity(m.triangles, cands)][:3]
     assert len(inside) >= 1
     _assert_all_hit(ctx, m, inside, convex=False)
 
