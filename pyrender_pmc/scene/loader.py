@@ -81,8 +81,10 @@ def _read_json(path: Path, label: str) -> dict:
                          file=label) from None
 
 
-def load_scene(path_or_dict, assets=None) -> Scene:
-    """Load a scene description (a .json path or a dict of the same structure).
+def load_scene(path_or_dict, assets=None, *, camera=None) -> Scene:
+    """Load a scene description (a .json path or a dict of the same structure), or import a pbrt-v4
+    (.pbrt) or glTF 2.0 (.gltf/.glb) file (docs/formats.md; ``camera``: which glTF camera, default the
+    first).
 
     assets: a folder or a list of folders searched for mesh files after $PYRENDER_PMC_ASSETS and
     before the scene's own 'asset_paths' (see docs/scene-format.md, "Asset search path").
@@ -91,6 +93,13 @@ def load_scene(path_or_dict, assets=None) -> Scene:
         data, label, scene_dir, source = path_or_dict, "<dict>", Path.cwd(), None
     elif isinstance(path_or_dict, (str, os.PathLike)):
         path = Path(path_or_dict)
+        ext = path.suffix.lower()
+        if ext == ".pbrt":            # docs/formats.md
+            from ..interop.pbrt import load_pbrt
+            return load_pbrt(path, assets=assets)
+        if ext in (".gltf", ".glb"):
+            from ..interop.gltf import load_gltf
+            return load_gltf(path, assets=assets, camera=camera)
         label = str(path_or_dict)
         data = _read_json(path, label)
         scene_dir, source = path.parent if str(path.parent) else Path("."), str(path)
