@@ -229,8 +229,9 @@ inline bool camera_project(const __global Camera *c, float3 p, float *x, float *
 typedef struct {
     float3 p, n, radiance;
     float pdf_area;   /* of choosing this point: pmf(light) / area */
-    int light, prim;
+    int light, prim, material;
     int two_sided;
+    float2 b;         /* barycentrics of p on the light triangle */
 } LightSample;
 
 /* choose an emitting triangle by power (binary search of the CDF), then a point uniformly on it */
@@ -250,6 +251,8 @@ inline bool sample_light(const SceneData *s, float3 u, LightSample *ls) {
     ls->light = lo;
     ls->prim = L->prim;
     ls->two_sided = L->two_sided;
+    ls->material = s->tri_mat[L->prim];
+    ls->b = b;
     return ls->pdf_area > 0.0f;
 }
 

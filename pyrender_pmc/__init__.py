@@ -10,10 +10,11 @@ from .errors import PyrenderPMCError, SceneError, KernelBuildError, DeviceError
 __version__ = "0.1.0"
 
 
-def load_scene(path_or_dict, assets=None):
-    """Load a scene file (.json) or dict; see docs/scene-format.md."""
+def load_scene(path_or_dict, assets=None, *, camera=None):
+    """Load a scene: .json or a dict (docs/scene-format.md), .pbrt or .gltf/.glb (docs/formats.md).
+    ``camera`` picks a glTF camera by index."""
     from .scene.loader import load_scene as _load  # trimesh is imported only when needed
-    return _load(path_or_dict, assets=assets)
+    return _load(path_or_dict, assets=assets, camera=camera)
 
 
 from .api import render, RenderResult

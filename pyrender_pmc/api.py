@@ -12,7 +12,7 @@ from .scene.device import DeviceScene
 
 log = logging.getLogger("pyrender_pmc")
 
-METHODS = ("pt",)
+METHODS = ("pt", "pmc-er-e")
 
 
 @dataclass
@@ -40,13 +40,19 @@ def _progress(total_spp, time_budget, show):
 
 def render(scene, method: str = "pt", spp: int | None = None, time: float | None = None,
            resolution=None, device=None, seed: int = 0, max_segments: int | None = None,
-           rr_start: int | None = None, progress: bool = False, batch_seconds: float = 0.25) -> RenderResult:
+           rr_start: int | None = None, progress: bool = False, batch_seconds: float = 0.25,
+           **pmc_options) -> RenderResult:
     """Render a scene.
 
     ``scene``: a :class:`~pyrender_pmc.scene.types.Scene`, or a path / dict for :func:`load_scene`.
     ``spp`` samples per pixel, or ``time`` seconds (whichever is given; default 16 spp).
     ``resolution`` (w, h) overrides the camera's. ``device``: see :mod:`pyrender_pmc.device`.
     Ctrl-C stops the render and returns what was rendered so far (``result.interrupted``).
+
+    ``method="pmc-er-e"`` takes the options of :class:`~pyrender_pmc.integrators.pmc.PMCSettings`
+    (population=5000, mutations=20, radii=(5, 10, 50), eliminate=0.4, S, T, spp_estimate=16,
+    n_uniform=1, lens="veach", regeneration="stratified", adapt_alpha="online"|"pilot"|"off");
+    ``time`` bounds its s/t loops. See docs/pmc.md.
     """
     import time as _time
     from .scene.loader import load_scene
@@ -57,6 +63,10 @@ def render(scene, method: str = "pt", spp: int | None = None, time: float | None
         raise PyrenderPMCError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
+    if method == "pmc-er-e":
+        return _render_pmc(scene, time, resolution, device, seed, max_segments, rr_start, progress, pmc_options)
+    if pmc_options:
+        raise PyrenderPMCError(f"unknown option(s) for method 'pt': {', '.join(sorted(pmc_options))}")
     if spp is not None and time is not None:
         raise PyrenderPMCError("give either spp or time, not both")
     if spp is None and time is None:
@@ -131,3 +141,49 @@ def render(scene, method: str = "pt", spp: int | None = None, time: float | None
         "seed": seed,
     }
     return RenderResult(image=mean, variance=var, stats=stats, interrupted=interrupted)
+
+
+def _render_pmc(scene, time_budget, resolution, device, seed, max_segments, rr_start, progress, options):
+    import time as _time
+    from dataclasses import fields
+    from .integrators.pmc import PMCERE, PMCSettings
+    known = {f.name for f in fields(PMCSettings)}
+    bad = sorted(set(options) - known)
+    if bad:
+        raise PyrenderPMCError(f"unknown option(s) for method 'pmc-er-e': {', '.join(bad)} (known: {', '.join(sorted(known))})")
+    settings = PMCSettings(**options)
+    t_setup = _time.perf_counter()
+    ctx = get_context(device)
+    ds = DeviceScene(scene, ctx, resolution=resolution, max_segments=max_segments, rr_start=rr_start)
+    t_upload = _time.perf_counter() - t_setup
+    t0 = _time.perf_counter()
+    pmc = PMCERE(ds, settings, seed=seed)
+    t_build = _time.perf_counter() - t0
+    bar = None
+    cb = None
+    if progress:
+        from tqdm import tqdm
+        T = settings.T if settings.T is not None else None
+        bar = tqdm(total=None, unit="step", desc="pmc-er-e")
+
+        def cb(s, t, T):
+            bar.total = settings.S * T
+            bar.set_postfix_str(f"s={s + 1}/{settings.S} t={t + 1}/{T}, alpha={np.round(pmc.alpha, 2).tolist()}",
+                                refresh=False)
+            bar.update(1)
+    t_start = _time.perf_counter()
+    deadline = t_start + float(time_budget) if time_budget is not None else None
+    try:
+        interrupted = pmc.run(progress=cb, deadline=deadline)
+    finally:
+        if bar is not None:
+            bar.close()
+    seconds = _time.perf_counter() - t_start
+    img = pmc.image()
+    st = pmc.stats
+    st.update({"method": "pmc-er-e", "device": ctx.info.label, "resolution": (ds.width, ds.height), "seed": seed,
+               "rays": pmc.rays(), "settings": {k: getattr(settings, k) for k in known}})
+    st["seconds"].update({"scene_upload_and_bvh": t_upload, "bvh": ds.bvh_seconds, "kernel_build": t_build,
+                          "render": seconds})
+    st["mutations_per_second"] = st["mutations_tried"] / max(st["seconds"].get("mutation", 0.0), 1e-12)
+    return RenderResult(image=img, variance=np.full_like(img, np.nan), stats=st, interrupted=interrupted)

@@ -56,6 +56,12 @@ PATH_HEADER = register("PathHeader", [
     ("pool", np.int32), ("R", np.float32), ("energy", np.float32), ("pad0", np.int32), ("pad1", np.int32)])
 
 
+MEMBER_STATE = register("MemberState", [
+    ("multiplier", np.float32), ("alive", np.int32), ("chains_left", np.int32), ("steps", np.int32),
+    ("chain_id_lo", np.uint32), ("chain_id_hi", np.uint32), ("deposited", np.float32), ("applicable", np.int32),
+    ("stats", f4)])
+
+
 def _macro_body(text: str, name: str) -> str:
     m = re.search(r"#define\s+" + name + r"\(X\)((?:[^\n]*\\\n)*[^\n]*)", text)
     return m.group(1) if m else ""

@@ -15,6 +15,8 @@
 #define RNG_PURPOSE_BSDF     2u
 #define RNG_PURPOSE_LIGHT    3u
 #define RNG_PURPOSE_RR       4u
+#define RNG_PURPOSE_SEED     5u   /* PMC seed-candidate choice */
+#define RNG_PURPOSE_MUTATE   6u   /* PMC mutations: key = chain id, step = mutation index */
 #define RNG_PURPOSE_TEST     99u
 
 typedef struct {

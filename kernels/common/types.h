@@ -124,6 +124,21 @@ typedef struct {
     int    pad0, pad1;
 } PathHeader;
 
+/* Population member of PMC-ER-E (one per population slot). Its current path is vertices
+ * [slot * MAX_PATH_VERTICES ...] with header headers[slot]; the seed path it restarts further chains
+ * from is kept in the seed buffers at the same slot. */
+typedef struct {
+    float  multiplier;    /* quantum multiplier from Russian-roulette elimination (1 at a chain start) */
+    int    alive;         /* 1 while the slot holds a running chain */
+    int    chains_left;   /* chains still to run from the seed path after the current one */
+    int    steps;         /* mutations made in the current chain */
+    uint   chain_id_lo;   /* unique id of the current chain (random-number key) */
+    uint   chain_id_hi;
+    float  deposited;     /* energy this member has deposited (luminance), for conservation checks */
+    int    applicable;    /* 1 when the current path has a suitable form for the lens perturbation */
+    float4 stats;         /* this inner step: tried, accepted, energy moved off the pixel, unused */
+} MemberState;
+
 /* ---- layout self-test field list -------------------------------------- */
 #define LAYOUT_FIELDS(X) \
     X(Material, type) X(Material, flags) X(Material, ior) X(Material, alpha) \
@@ -142,9 +157,12 @@ typedef struct {
     X(PathVertex, prim) X(PathVertex, material) X(PathVertex, flags) X(PathVertex, light) \
     X(PathHeader, f) X(PathHeader, pixel_x) X(PathHeader, pixel_y) X(PathHeader, n_vertices) \
     X(PathHeader, pool) X(PathHeader, R) X(PathHeader, energy) \
+    X(MemberState, multiplier) X(MemberState, alive) X(MemberState, chains_left) X(MemberState, steps) \
+    X(MemberState, chain_id_lo) X(MemberState, chain_id_hi) X(MemberState, deposited) \
+    X(MemberState, applicable) X(MemberState, stats) \
     BVH_LAYOUT_FIELDS(X)
 
-#define LAYOUT_STRUCTS(X) X(Material) X(TextureInfo) X(EmissiveTri) X(Camera) X(SceneInfo) X(PathVertex) X(PathHeader) \
+#define LAYOUT_STRUCTS(X) X(Material) X(TextureInfo) X(EmissiveTri) X(Camera) X(SceneInfo) X(PathVertex) X(PathHeader) X(MemberState) \
     BVH_LAYOUT_STRUCTS(X)
 
 #endif

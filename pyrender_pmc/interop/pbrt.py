@@ -287,6 +287,7 @@ class _Importer:
         self.spheres, self.sphere_mat, self.infos = [], [], []
         self.n_tri = 0
         self.n_shapes = 0
+        self.dropped = [0, 0, ""]           # triangles, shapes, first location
 
     # -------------------------------------------------------------------------------- notes
     def note(self, src: Optional[Source], pos: int, msg: str):
@@ -1024,7 +1025,10 @@ class _Importer:
         keep = _drop_degenerate(p32) if len(p32) else np.zeros(0, bool)
         dropped = int(len(keep) - np.count_nonzero(keep))
         if dropped:
-            self.note(src, pos, "degenerate (zero-area) triangles dropped")
+            if self.dropped[0] == 0:
+                self.dropped[2] = f"{Path(src.label).name}:{src.line(pos)}"
+            self.dropped[0] += dropped
+            self.dropped[1] += 1
             p32 = p32[keep]
             n = None if n is None else n[keep]
             uv = None if uv is None else uv[keep]
@@ -1077,6 +1081,10 @@ class _Importer:
         if not self.materials:
             self.current_material(GState())
         two = cat(self.two, (0,), bool)
+        if self.dropped[0]:
+            d, k, loc = self.dropped
+            self.notes[f"{d} degenerate (zero-area) triangle{'s' if d != 1 else ''} dropped, in {k} "
+                       f"shape{'s' if k != 1 else ''}"] = [loc, 1]
         scene_warnings = []
         if self.notes:
             lines = [f"  - {loc + ': ' if loc else ''}{msg}{f' ({c} times)' if c > 1 else ''}"
