@@ -308,8 +308,10 @@ class PMCERE:
 
     def truncate(self):
         """End of render: each running chain deposits the expected remainder of its schedule at its
-        current path, m e_d R K (1 - q) / q plus K / q e_d R for each chain not yet started (a weight
-        fixed by the schedule, linear in the seed energy, independent of the path: unbiased)."""
+        current path: a member alive after the last elimination would make K more mutations for sure
+        and then continue with probability 1 - q per step (multiplier-compensated), so it is owed
+        m e_d R K / q, plus e_d R K / q for each chain not yet started (a weight fixed by the
+        schedule, linear in the seed energy, independent of the path: unbiased)."""
         m = self.members
         alive = np.nonzero(m["alive"] == 1)[0].astype(np.int32)
         if alive.size == 0:
@@ -318,7 +320,7 @@ class PMCERE:
         hdr = np.empty(self.set.population, layout.PATH_HEADER)
         self.cl.enqueue_copy(self.ctx.queue, hdr, self.hdr)
         R = hdr["R"][alive].astype(np.float64)
-        rem = self.e_d * R * (m["multiplier"][alive] * K * (1 - qe) / qe + m["chains_left"][alive] * K / qe)
+        rem = self.e_d * R * (m["multiplier"][alive] + m["chains_left"][alive]) * K / qe
         self._launch(self.k_rem, alive.size, *self.scene_args, self.verts, self.hdr, self._buf(alive),
                    self._buf(rem.astype(np.float32)), np.int32(alive.size), self.splat)
         for sl, r in zip(alive, rem):
