@@ -15,15 +15,6 @@
 #include "film.h"
 #include "pmc/path.h"
 
-typedef struct { float3 colour; float f; } PathValue;
-
-inline PathValue lens_value(const SceneData *s, const __global PathVertex *prefix, const __global PathVertex *x,
-                            int l, int n, float geo) {
-    PathValue r;
-    r.colour = path_colour(s, prefix, x, l + 1, n);
-    r.f = luminance(r.colour) * geo;
-    return r;
-}
 
 inline void deposit(__global float4 *splat, const __global Camera *cam, float px, float py, float3 colour, float q) {
     float l = luminance(colour);
@@ -63,16 +54,14 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
     for (int k = 0; k < K; ++k) {
         Rng r = rng_init(seed, RNG_PURPOSE_MUTATE, chain, (uint)(st.steps + k));
         float4 u = rng_next4(&r);
-        int c = 0;
-        while (c < n_comp - 1 && u.x >= alpha_cdf[c]) ++c;
+        int c = mixture_component(u.x, alpha_cdf, n_comp);
         float a = 0.0f;
         PathValue vy;
         float px = H.pixel_x, py = H.pixel_y;
         if (l >= 0) {
-            float rr = LENS_R1 * exp(u.y * log(radii[c] / LENS_R1));
-            float phi = 2.0f * PI_F * u.z;
-            px = H.pixel_x + rr * cos(phi);
-            py = H.pixel_y + rr * sin(phi);
+            float2 off = lens_offset(u.yz, radii[c]);
+            px = H.pixel_x + off.x;
+            py = H.pixel_y + off.y;
             float geo_y;
             if (lens_retrace(&s, x, n, l, px, py, y, &geo_y, &rays)) {
                 vy = lens_value(&s, y, x, l, n, geo_y);

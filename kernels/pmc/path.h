@@ -26,9 +26,53 @@
 
 #ifndef MAX_PATH_VERTICES
 #define MAX_PATH_VERTICES 33
+/* target value of a lens-form path whose vertices 0..l are in `prefix` and the rest in `x`:
+ * colour = prod_i c_i, f = lum(colour) * G(x_l, x_{l+1}) (the factors that change) */
+typedef struct { float3 colour; float f; } PathValue;
+
+inline PathValue lens_value(const SceneData *s, const __global PathVertex *prefix, const __global PathVertex *x,
+                            int l, int n, float geo) {
+    PathValue r;
+    r.colour = path_colour(s, prefix, x, l + 1, n);
+#ifdef PMC_TEST_DROP_EDGE_GEOMETRY
+    geo = 1.0f;  /* deliberately wrong target, only for the test that shows the invariance check can fail */
+#endif
+    r.f = luminance(r.colour) * geo;
+    return r;
+}
+
 #endif
 
 #define LENS_R1 0.1f   /* smallest lens-perturbation radius, pixels (Veach / Mitsuba) */
+
+/* ---- the lens-perturbation mixture ------------------------------------------------------------- */
+/* component c with probability alpha_c (alpha_cdf inclusive, last entry 1) */
+inline int mixture_component(float u, const __global float *alpha_cdf, int n_comp) {
+    int c = 0;
+    while (c < n_comp - 1 && u >= alpha_cdf[c]) ++c;
+    return c;
+}
+
+/* raster offset of component with radius d: r log-uniform in [LENS_R1, d], angle uniform */
+inline float2 lens_offset(float2 u, float d) {
+    float r = LENS_R1 * exp(u.x * log(d / LENS_R1));
+    float phi = 2.0f * PI_F * u.y;
+    return (float2)(r * cos(phi), r * sin(phi));
+}
+
+/* the mixture's transition density per unit raster area of an offset of length r:
+ * sum_c alpha_c [LENS_R1 <= r <= d_c] / (2 pi r^2 ln(d_c / LENS_R1)); it depends on r only, so
+ * T(x -> y) = T(y -> x) */
+inline float lens_density(float r, const __global float *radii, const __global float *alpha_cdf, int n_comp) {
+    float t = 0.0f, prev = 0.0f;
+    for (int c = 0; c < n_comp; ++c) {
+        float a = alpha_cdf[c] - prev;
+        prev = alpha_cdf[c];
+        float d = radii[c];
+        if (r >= LENS_R1 && r <= d) t += a / (2.0f * PI_F * r * r * log(d / LENS_R1));
+    }
+    return t;
+}
 
 /* colour c_i of vertex v between neighbours at p_prev and p_next (has_next = 0 for the light end) */
 inline float3 vertex_colour(const SceneData *s, const PathVertex *v, float3 p_prev, float3 p_next, int has_next) {
@@ -123,6 +167,21 @@ inline int lens_retrace(const SceneData *s, const __global PathVertex *x, int n,
     if (scene_occluded(s, yl.p.xyz, yl.ng.xyz, xn.p.xyz, xn.ng.xyz)) return 0;
     *geo = edge_geometry(yl.p.xyz, &xn);
     return *geo > 0.0f;
+}
+
+/* target value of a lens-form path whose vertices 0..l are in `prefix` and the rest in `x`:
+ * colour = prod_i c_i, f = lum(colour) * G(x_l, x_{l+1}) (the factors that change) */
+typedef struct { float3 colour; float f; } PathValue;
+
+inline PathValue lens_value(const SceneData *s, const __global PathVertex *prefix, const __global PathVertex *x,
+                            int l, int n, float geo) {
+    PathValue r;
+    r.colour = path_colour(s, prefix, x, l + 1, n);
+#ifdef PMC_TEST_DROP_EDGE_GEOMETRY
+    geo = 1.0f;  /* deliberately wrong target, only for the test that shows the invariance check can fail */
+#endif
+    r.f = luminance(r.colour) * geo;
+    return r;
 }
 
 #endif

@@ -58,7 +58,7 @@ class PMCSettings:
 class PMCERE:
     """Population Monte Carlo energy redistribution with equal deposition on one DeviceScene."""
 
-    def __init__(self, dscene, settings: PMCSettings, seed: int = 0):
+    def __init__(self, dscene, settings: PMCSettings, seed: int = 0, defines=None):
         import pyopencl as cl
         settings.validate()
         self.cl = cl
@@ -70,7 +70,7 @@ class PMCERE:
         W, H = self.ds.width, self.ds.height
         self.n_pixels = W * H
         self.maxv = int(self.ds.info["max_segments"][0]) + 1
-        defines = {"MAX_PATH_VERTICES": self.maxv}
+        defines = {"MAX_PATH_VERTICES": self.maxv, **(defines or {})}
         self.prg_seed = get_program(self.ctx, "pmc/seed.cl", defines)
         self.prg_mut = get_program(self.ctx, "pmc/mutate.cl", defines)
         self.k_seed = self.prg_seed.kernel("pmc_seed")

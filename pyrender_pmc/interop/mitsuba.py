@@ -119,6 +119,21 @@ def to_mitsuba_dict(scene: Scene, resolution=None, spp: int = 64, seed: int = 0,
     import mitsuba as mi
     cam = scene.camera
     w, h = resolution if resolution is not None else (cam.width, cam.height)
+    if scene.tri_two_sided is not None and np.any(np.asarray(scene.tri_two_sided, bool)
+                                                  & (np.asarray(scene.tri_emission).max(axis=1) > 0)):
+        raise NotImplementedError("Mitsuba export: two-sided emitters (Scene.tri_two_sided) are not "
+                                  "supported (Mitsuba's area emitter is one-sided)")
+    if any(getattr(m, "texture", -1) >= 0 for m in scene.materials):
+        raise NotImplementedError("Mitsuba export: textured materials (MaterialDesc.texture) are not "
+                                  "supported")
+    to_world = mi.ScalarTransform4f().look_at(
+        origin=[float(x) for x in cam.origin], target=[float(x) for x in cam.target],
+        up=[float(x) for x in cam.up])
+    if getattr(cam, "handedness", "right") == "left":
+        # our image is mirrored (image right = up x forward): flip the camera-space x axis
+        to_world = to_world @ mi.ScalarTransform4f().scale([-1.0, 1.0, 1.0])
+    elif getattr(cam, "handedness", "right") != "right":
+        raise ValueError(f"camera handedness {cam.handedness!r}: expected 'right' or 'left'")
     d = {
         "type": "scene",
         "integrator": {"type": "path", "max_depth": int(scene.max_segments),
@@ -127,9 +142,7 @@ def to_mitsuba_dict(scene: Scene, resolution=None, spp: int = 64, seed: int = 0,
             "type": "perspective",
             "fov": float(cam.fov), "fov_axis": "y",
             "near_clip": 1e-3, "far_clip": 1e7,
-            "to_world": mi.ScalarTransform4f().look_at(
-                origin=[float(x) for x in cam.origin], target=[float(x) for x in cam.target],
-                up=[float(x) for x in cam.up]),
+            "to_world": to_world,
             "film": {"type": "hdrfilm", "width": int(w), "height": int(h), "pixel_format": "rgb",
                      "component_format": "float32", "rfilter": {"type": "box"}},
             "sampler": {"type": "independent", "sample_count": int(spp), "seed": int(seed)},

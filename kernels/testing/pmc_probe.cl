@@ -1,0 +1,52 @@
+/* Test-only probes of the lens perturbation (pmc/path.h) on a path stored in slot 0. */
+#include "scene.h"
+#include "pmc/path.h"
+
+/* n proposals from path x: out[i] = (dx, dy, T reported for that offset, accepted-ratio f_y/f_x or -1 if impossible) */
+__kernel void probe_lens_proposals(SCENE_PARAMS, uint seed, const __global PathVertex *x, float px, float py, int n_v,
+                                   const __global float *radii, const __global float *alpha_cdf, int n_comp, int n,
+                                   __global PathVertex *scratch, __global float4 *out) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    int i = get_global_id(0);
+    if (i >= n) return;
+    Rng r = rng_init(seed, RNG_PURPOSE_TEST, (ulong)i, 0u);
+    float4 u = rng_next4(&r);
+    int c = mixture_component(u.x, alpha_cdf, n_comp);
+    float2 off = lens_offset(u.yz, radii[c]);
+    float T = lens_density(length(off), radii, alpha_cdf, n_comp);
+    int l = lens_suitable(x, n_v);
+    float ratio = -1.0f;
+    uint rays = 0;
+    __global PathVertex *y = scratch + (size_t)i * MAX_PATH_VERTICES;
+    float geo_y;
+    if (l >= 0 && lens_retrace(&s, x, n_v, l, px + off.x, py + off.y, y, &geo_y, &rays)) {
+        PathVertex xn = x[l + 1];
+        PathValue vx = lens_value(&s, x, x, l, n_v, edge_geometry(x[l].p.xyz, &xn));
+        PathValue vy = lens_value(&s, y, x, l, n_v, geo_y);
+        ratio = vx.f > 0.0f ? vy.f / vx.f : -2.0f;
+    }
+    out[i] = (float4)(off, T, ratio);
+}
+
+/* move x by (dx, dy) into y, then y by (-dx, -dy) into z; out = (ok, max |z_j - x_j| over the prefix,
+ * f_y / f_x * f_z / f_y - 1, l) */
+__kernel void probe_lens_reverse(SCENE_PARAMS, const __global PathVertex *x, float px, float py, int n_v,
+                                 float dx, float dy, __global PathVertex *y, __global PathVertex *z, __global float4 *out) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    if (get_global_id(0) != 0) return;
+    int l = lens_suitable(x, n_v);
+    out[0] = (float4)(0.0f, 0.0f, 0.0f, (float)l);
+    if (l < 0) return;
+    uint rays = 0;
+    float gy, gz;
+    if (!lens_retrace(&s, x, n_v, l, px + dx, py + dy, y, &gy, &rays)) return;
+    for (int j = l + 1; j < n_v; ++j) y[j] = x[j];
+    if (!lens_retrace(&s, y, n_v, l, px, py, z, &gz, &rays)) { out[0].x = -1.0f; return; }
+    float err = 0.0f;
+    for (int j = 0; j <= l; ++j) err = fmax(err, length(z[j].p.xyz - x[j].p.xyz));
+    PathVertex xn = x[l + 1];
+    PathValue vx = lens_value(&s, x, x, l, n_v, edge_geometry(x[l].p.xyz, &xn));
+    PathValue vy = lens_value(&s, y, x, l, n_v, gy);
+    PathValue vz = lens_value(&s, z, x, l, n_v, gz);
+    out[0] = (float4)(1.0f, err, (vy.f / vx.f) * (vz.f / vy.f) - 1.0f, (float)l);
+}

@@ -1,0 +1,128 @@
+"""PMC-ER-E (method="pmc-er-e") as a whole: energy conservation, agreement with the path-traced
+reference on the Cornell box, reproducibility, statistics and options."""
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import pyrender_pmc as pp
+from pyrender_pmc.errors import PyrenderPMCError
+
+from test_cbox_reference import load_reference
+
+SMALL = dict(population=1024, mutations=8, S=2)
+AGREE = dict(population=256, mutations=8, S=12)  # T = 10 steps per pool: chains live out their schedule
+
+
+@pytest.fixture(scope="module")
+def cbox(cbox_path):
+    return pp.load_scene(cbox_path)
+
+
+def lum(img):
+    return 0.212671 * img[..., 0] + 0.715160 * img[..., 1] + 0.072169 * img[..., 2]
+
+
+def test_energy_deposited_equals_energy_seeded(cbox):
+    """Per seed, E[deposited | seed energy W] = W (docs/pmc.md); the per-seed differences are independent,
+    so their sum over seeds divided by its estimated standard deviation is a z-score."""
+    from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
+    from pyrender_pmc.scene.device import DeviceScene
+    ds = DeviceScene(cbox, pp.get_context(), resolution=(32, 32))
+    p = PMCERE(ds, PMCSettings(**SMALL), seed=77)
+    p.run()
+    rec = np.array(p.seed_records)
+    assert len(rec) == p.stats["seeds_traced"]  # every traced seed finished and was accounted for
+    diff = rec[:, 1] - rec[:, 0]
+    z = diff.sum() / math.sqrt((diff ** 2).sum())
+    assert abs(z) < 4.0, f"deposited - seeded = {diff.sum():.3f} (z = {z:.2f})"
+    assert np.isclose(rec[:, 1].sum(), p.stats["energy_deposited"], rtol=1e-4)
+    # and the splat film holds exactly what was deposited (luminance)
+    img = p.image() * (p.pools_done * p.set.n_uniform)
+    assert np.isclose(lum(img).sum(), rec[:, 1].sum(), rtol=2e-3)
+
+
+def block_statistic(imgs, ref, block=4):
+    """per-block luminance t-statistics over K independent seeds against the reference, mapped to normal
+    quantiles through the t distribution (K - 1 degrees of freedom) and summed into one χ²; and the
+    whole-image t"""
+    K, res = imgs.shape[0], imgs.shape[1]
+    nb = res // block
+    b = lum(imgs).reshape(K, nb, block, nb, block).mean(axis=(2, 4))
+    rb = lum(ref).reshape(nb, block, nb, block).mean(axis=(1, 3))
+    t = (b.mean(0) - rb) / (b.std(0, ddof=1) / math.sqrt(K))
+    z = stats.norm.isf(stats.t.sf(t, K - 1))
+    chi2 = float((z ** 2).sum())
+    whole = lum(imgs).mean(axis=(1, 2))
+    tw = (whole.mean() - lum(ref).mean()) / (whole.std(ddof=1) / math.sqrt(K))
+    return chi2, stats.chi2.sf(chi2, z.size), tw
+
+
+@pytest.fixture(scope="module")
+def agreement_runs(cbox):
+    res = 32
+    ref, _, _ = load_reference()
+    f = ref.shape[0] // res
+    ref = ref.reshape(res, f, res, f, 3).mean(axis=(1, 3))  # box filter: the same pixels at 32x32
+    imgs = np.array([pp.render(cbox, method="pmc-er-e", resolution=(res, res), seed=s, **AGREE).image
+                     for s in range(200, 208)])
+    return imgs, ref
+
+
+def test_cornell_box_agrees_with_path_traced_reference(agreement_runs):
+    imgs, ref = agreement_runs
+    chi2, p, tw = block_statistic(imgs, ref)
+    assert p > 1e-3, f"block chi2 {chi2:.1f} over 64 blocks (p = {p:.2e})"
+    assert abs(tw) < stats.t.isf(1e-4, 7), f"whole-image t = {tw:.2f}"
+    # the caustic under the sphere (rows 236-250, cols 164-196 at 256x256 -> 29-31, 20-24 at 32x32)
+    c = lum(imgs[:, 29:31, 20:25]).mean(axis=(1, 2))
+    tc = (c.mean() - lum(ref[29:31, 20:25]).mean()) / (c.std(ddof=1) / math.sqrt(len(c)))
+    assert abs(tc) < stats.t.isf(1e-4, 7), f"caustic t = {tc:.2f}"
+
+
+def test_agreement_statistic_has_power(agreement_runs):
+    """The agreement test fails against a 10 % darker reference (its sensitivity at this budget: the
+    seed-to-seed spread of the whole image is about 3 %, heavy-tailed from the caustic paths; the energy
+    conservation test above checks the global balance far more tightly)."""
+    imgs, ref = agreement_runs
+    chi2, p, tw = block_statistic(imgs, ref * 0.90)
+    assert p < 1e-3 or abs(tw) > stats.t.isf(1e-4, 7), f"chi2 {chi2:.1f} (p = {p:.2e}), t = {tw:.2f}"
+
+
+def test_same_seed_same_image_up_to_summation_order(cbox):
+    a = pp.render(cbox, method="pmc-er-e", resolution=(24, 24), seed=5, population=256, mutations=4)
+    b = pp.render(cbox, method="pmc-er-e", resolution=(24, 24), seed=5, population=256, mutations=4)
+    c = pp.render(cbox, method="pmc-er-e", resolution=(24, 24), seed=6, population=256, mutations=4)
+    np.testing.assert_allclose(a.image, b.image, rtol=1e-4, atol=1e-6)  # atomics: order of float adds
+    assert a.stats["mutations_accepted"] == b.stats["mutations_accepted"]
+    assert np.abs(a.image - c.image).max() > 1e-3
+
+
+def test_statistics_and_alpha(cbox):
+    r = pp.render(cbox, method="pmc-er-e", resolution=(24, 24), seed=1, population=256, mutations=4, S=1)
+    s = r.stats
+    for k in ("mutations_tried", "mutations_accepted", "lens_tried", "lens_accepted", "not_perturbable",
+              "energy_seeded", "energy_deposited", "alpha_trajectory", "per_component", "E_mean", "e_d"):
+        assert k in s
+    assert 0 < s["lens_accepted"] <= s["lens_tried"] <= s["mutations_tried"]
+    assert s["lens_tried"] + s["not_perturbable"] == s["mutations_tried"]
+    alpha = np.array(s["alpha_trajectory"])
+    assert np.allclose(alpha.sum(axis=1), 1) and alpha.min() >= 0.05 - 1e-9
+    assert set(s["seconds"]) >= {"prepass", "seeding", "mutation", "render"}
+    # exact mode: α frozen after a pilot
+    r2 = pp.render(cbox, method="pmc-er-e", resolution=(24, 24), seed=1, population=256, mutations=4, S=1,
+                   adapt_alpha="pilot")
+    a2 = np.array(r2.stats["alpha_trajectory"])
+    assert np.allclose(a2, a2[0]) and np.allclose(a2[0], r2.stats["pilot_alpha"])
+
+
+def test_bad_options(cbox):
+    with pytest.raises(PyrenderPMCError, match="unknown option"):
+        pp.render(cbox, method="pmc-er-e", populaton=10)
+    with pytest.raises(PyrenderPMCError, match="not implemented"):
+        pp.render(cbox, method="pmc-er-e", lens="new")
+    with pytest.raises(PyrenderPMCError, match="eliminate"):
+        pp.render(cbox, method="pmc-er-e", eliminate=1.5)
+    with pytest.raises(PyrenderPMCError, match="unknown option"):
+        pp.render(cbox, method="pt", population=10)

@@ -1,0 +1,299 @@
+"""Veach's lens perturbation (kernels/pmc/path.h): three checks that fail when its transition density is wrong.
+
+(a) >= 10^6 proposals from one fixed path, histogrammed over the pixel offset, match the density T the
+    code reports (χ²);
+(b) the reverse move from the proposal returns the original path (to 1e-4 of the scene scale), and the
+    target ratios of the two moves multiply to 1;
+(c) chains started from exact samples of the target in an analytic scene (a floor lit by a small area
+    light: paths E D L) keep the target's distribution after many mutations (χ² on the pixel histogram).
+"""
+import math
+
+import numpy as np
+import pyopencl as cl
+import pytest
+from scipy import stats
+
+import pyrender_pmc as pp
+from pyrender_pmc import layout
+from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
+from pyrender_pmc.program import get_program
+from pyrender_pmc.scene.device import DeviceScene, camera_record
+
+VTX_CAMERA, VTX_DIFFUSE, VTX_SPECULAR, VTX_EMITTER, VTX_REFRACT = 1, 2, 4, 8, 16
+MAXV = 33
+DEFINES = {"MAX_PATH_VERTICES": MAXV}
+
+
+def seed_paths(ds, n=8192, seed=3):
+    """n seed paths of the scene (the PMC seed kernel), as (vertices (n, MAXV), headers (n,))."""
+    p = PMCERE(ds, PMCSettings(population=n, mutations=1), seed=seed)
+    W, H = ds.width, ds.height
+    rng = np.random.default_rng(seed)
+    pos = np.stack([rng.uniform(0, W, n), rng.uniform(0, H, n)], -1).astype(np.float32)
+    p._launch(p.k_seed, n, *p.scene_args, np.uint32(seed), np.uint64(0), p._buf(pos),
+              p._buf(np.arange(n, dtype=np.int32)), np.int32(n), p.seed_verts, p.seed_hdr, p.ray_buf)
+    v = np.empty(n * ds_maxv(ds), layout.PATH_VERTEX)
+    h = np.empty(n, layout.PATH_HEADER)
+    cl.enqueue_copy(ds.ctx.queue, v, p.seed_verts)
+    cl.enqueue_copy(ds.ctx.queue, h, p.seed_hdr)
+    return v.reshape(n, ds_maxv(ds)), h
+
+
+def ds_maxv(ds):
+    return int(ds.info["max_segments"][0]) + 1
+
+
+def find_path(v, h, signature):
+    """first path whose vertex flags (after the camera) match the signature string of D/S/L letters"""
+    for i in range(len(h)):
+        n = h["n_vertices"][i]
+        if n != len(signature) + 1:
+            continue
+        f = v[i, 1:n]["flags"]
+        sig = "".join("L" if (x & VTX_EMITTER) else ("S" if (x & VTX_SPECULAR) else "D") for x in f)
+        if sig == signature:
+            return v[i, :n].copy(), float(h["pixel_x"][i]), float(h["pixel_y"][i])
+    raise AssertionError(f"no seed path of form E{signature}")
+
+
+@pytest.fixture(scope="module")
+def cbox_ds(ctx, cbox_path):
+    sc = pp.load_scene(cbox_path)
+    sc.max_segments = MAXV - 1
+    return DeviceScene(sc, ctx, resolution=(128, 128))
+
+
+@pytest.fixture(scope="module")
+def cbox_seeds(cbox_ds):
+    return seed_paths(cbox_ds)
+
+
+def _buf(ctx, a, rw=False):
+    mf = cl.mem_flags
+    return cl.Buffer(ctx.context, (mf.READ_WRITE if rw else mf.READ_ONLY) | mf.COPY_HOST_PTR,
+                     hostbuf=np.ascontiguousarray(a))
+
+
+def _path_buf(ctx, path):
+    pad = np.zeros(MAXV, layout.PATH_VERTEX)
+    pad[:len(path)] = path
+    return _buf(ctx, pad)
+
+
+RADII = np.array([5.0, 10.0, 50.0], np.float32)
+ALPHA = np.array([0.5, 0.3, 0.2])
+
+
+@pytest.mark.parametrize("signature", ["DL", "SSDL"])
+def test_lens_proposals_match_reported_density(ctx, cbox_ds, cbox_seeds, signature):
+    path, px, py = find_path(*cbox_seeds, signature)
+    n = 1_000_000
+    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
+    cdf = np.cumsum(ALPHA).astype(np.float32)
+    cdf[-1] = 1
+    # scratch for the retraced prefixes: process in chunks so its size stays small
+    out = np.empty((n, 4), np.float32)
+    chunk = 1 << 17
+    scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, chunk * MAXV * layout.PATH_VERTEX.itemsize)
+    xb = _path_buf(ctx, path)
+    for k in range(0, n, chunk):
+        m = min(chunk, n - k)
+        part = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, m * 16)
+        prg.probe_lens_proposals(ctx.queue, (m,), None, *cbox_ds.args(), np.uint32(1000 + k), xb, np.float32(px),
+                                 np.float32(py), np.int32(len(path)), _buf(ctx, RADII), _buf(ctx, cdf),
+                                 np.int32(3), np.int32(m), scratch, part)
+        cl.enqueue_copy(ctx.queue, out[k:k + m], part)
+    dx, dy, T = out[:, 0].astype(np.float64), out[:, 1].astype(np.float64), out[:, 2].astype(np.float64)
+    r = np.hypot(dx, dy)
+    phi = np.arctan2(dy, dx)
+    # bins: log r with edges at every component radius (T r^2 is constant between them), 8 angle bins
+    bounds = np.log(np.concatenate([[0.1], RADII]))
+    lr_edges = np.unique(np.concatenate([np.linspace(a, b, 9) for a, b in zip(bounds[:-1], bounds[1:])]))
+    ph_edges = np.linspace(-np.pi, np.pi, 9)
+    hist, _, _ = np.histogram2d(np.log(r), phi, bins=[lr_edges, ph_edges])
+    # expected counts from the REPORTED density: integrate T over each cell (T r^2 constant in log r)
+    lr_mid = 0.5 * (lr_edges[1:] + lr_edges[:-1])
+    idx = np.clip(np.searchsorted(lr_edges, np.log(r)) - 1, 0, len(lr_mid) - 1)
+    Tr2 = np.zeros(len(lr_mid))
+    for b in range(len(lr_mid)):
+        sel = idx == b
+        assert sel.any()
+        vals = T[sel] * r[sel] ** 2
+        assert np.allclose(vals, vals[0], rtol=1e-3)  # the reported density depends on r as 1/r^2 within a bin
+        Tr2[b] = vals[0]
+    cell = Tr2[:, None] * np.diff(lr_edges)[:, None] * np.diff(ph_edges)[None, :]
+    assert abs(cell.sum() - 1) < 1e-3  # the reported density integrates to one
+    exp = cell * n
+    chi2 = float(((hist - exp) ** 2 / exp).sum())
+    p = stats.chi2.sf(chi2, hist.size - 1)
+    assert p > 1e-3, f"chi2 {chi2:.1f} over {hist.size} cells (p = {p:.2e})"
+    # every proposal has a ratio (>= 0) or is impossible (-1); none is NaN
+    assert np.all(np.isfinite(out[:, 3]))
+
+
+@pytest.mark.parametrize("signature", ["DL", "SSDL", "DDL"])
+def test_lens_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds, signature):
+    path, px, py = find_path(*cbox_seeds, signature)
+    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
+    xb = _path_buf(ctx, path)
+    yb = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, MAXV * layout.PATH_VERTEX.itemsize)
+    zb = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, MAXV * layout.PATH_VERTEX.itemsize)
+    ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, 16)
+    rng = np.random.default_rng(5)
+    done = 0
+    scale = 559.2  # the box's size
+    for _ in range(200):
+        d = rng.uniform(-1.5, 1.5, 2).astype(np.float32)
+        prg.probe_lens_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(px), np.float32(py),
+                               np.int32(len(path)), d[0], d[1], yb, zb, ob)
+        o = np.empty(4, np.float32)
+        cl.enqueue_copy(ctx.queue, o, ob)
+        assert o[3] == signature.index("D") + 1  # l, the first non-specular vertex
+        if o[0] == 0:
+            continue  # the forward move itself was impossible (blocked or vertex type changed)
+        assert o[0] == 1, "the reverse of a possible move must be possible"
+        assert o[1] < 1e-4 * scale, f"reverse move ends {o[1]:.2e} away from the original path"
+        assert abs(o[2]) < 1e-3
+        done += 1
+    assert done > 50
+
+
+# ---- (c) invariance of the target in an analytic scene -------------------------------------------------
+
+LIGHT = np.array([[0.5, 2.0, -0.5], [0.5, 2.0, 0.5], [-0.5, 2.0, 0.5], [-0.5, 2.0, -0.5]])  # faces -y
+LE = 5.0
+
+
+def floor_scene(res):
+    return pp.load_scene({
+        "camera": {"origin": [0.0, 2.5, -3.5], "target": [0.0, 0.0, 0.3], "fov": 45, "resolution": [res, res]},
+        "materials": {"floor": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}, "k": {"type": "null"}},
+        "shapes": [{"type": "quad", "material": "floor",
+                    "vertices": [[-50, 0, -50], [-50, 0, 50], [50, 0, 50], [50, 0, -50]]},
+                   {"type": "quad", "material": "k", "emission": [LE] * 3, "vertices": LIGHT.tolist()}],
+        "integrator": {"max_segments": 2},
+    })
+
+
+def camera_rays(cam, u):
+    o = cam["origin"][:3].astype(np.float64)
+    f, r, up = (cam[k][:3].astype(np.float64) for k in ("forward", "right", "up"))
+    t, a = float(cam["tan_half_fov"]), float(cam["aspect"])
+    W, H = int(cam["width"]), int(cam["height"])
+    d = f[None] + ((2 * u[:, 0] / W - 1) * t * a)[:, None] * r[None] + ((1 - 2 * u[:, 1] / H) * t)[:, None] * up[None]
+    return o, d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def target(cam, u, y):
+    """C(u, y) = rho/pi |cos_1| |cos_y| / d^2 Le for the path camera -> floor -> light point y"""
+    o, d = camera_rays(cam, u)
+    t = -o[1] / d[:, 1]
+    x1 = o[None] + t[:, None] * d
+    w = y - x1
+    d2 = np.sum(w * w, axis=1)
+    w /= np.sqrt(d2)[:, None]
+    cos1 = np.abs(w[:, 1])
+    cosy = np.abs(w[:, 1])
+    ok = (t > 0) & (w[:, 1] > 0)
+    return np.where(ok, 0.5 / np.pi * cos1 * cosy / d2 * LE, 0.0), x1
+
+
+def exact_samples(cam, n, rng, res):
+    """rejection sampling of (u, y) with density ∝ C on image x light"""
+    out_u, out_y, out_x = [], [], []
+    u0 = rng.uniform(0, res, (200000, 2))
+    y0 = LIGHT[0] + rng.uniform(0, 1, (200000, 1)) * (LIGHT[1] - LIGHT[0]) + rng.uniform(0, 1, (200000, 1)) * (LIGHT[3] - LIGHT[0])
+    cmax = 1.2 * target(cam, u0, y0)[0].max()
+    got = 0
+    while got < n:
+        u = rng.uniform(0, res, (400000, 2))
+        y = LIGHT[0] + rng.uniform(0, 1, (400000, 1)) * (LIGHT[1] - LIGHT[0]) + rng.uniform(0, 1, (400000, 1)) * (LIGHT[3] - LIGHT[0])
+        c, x1 = target(cam, u, y)
+        assert c.max() < cmax
+        acc = rng.uniform(0, cmax, c.size) < c
+        out_u.append(u[acc]); out_y.append(y[acc]); out_x.append(x1[acc])
+        got += int(acc.sum())
+    return np.concatenate(out_u)[:n], np.concatenate(out_y)[:n], np.concatenate(out_x)[:n]
+
+
+def run_invariance_chains(ctx, defines=None):
+    """final pixel positions of 100k chains started at exact samples, after 100 lens mutations each"""
+    res = 32
+    sc = floor_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(17)
+    P = 100_000
+    u, y, x1 = exact_samples(cam, P, rng, res)
+    # build the stored paths: camera, floor, light
+    v = np.zeros((P, 3), layout.PATH_VERTEX)
+    o, d = camera_rays(cam, u)
+    v[:, 0]["p"][:, :3] = o
+    v[:, 0]["ng"][:, :3] = cam["forward"][:3]
+    v[:, 0]["ns"][:, :3] = d
+    v[:, 0]["flags"] = VTX_CAMERA
+    v[:, 0]["prim"] = -1
+    v[:, 0]["material"] = -1
+    v[:, 0]["light"] = -1
+    v[:, 1]["p"][:, :3] = x1
+    v[:, 1]["ng"][:, 1] = 1
+    v[:, 1]["ns"][:, 1] = 1
+    v[:, 1]["flags"] = VTX_DIFFUSE
+    v[:, 1]["material"] = sc.material_index("floor")
+    v[:, 1]["light"] = -1
+    v[:, 2]["p"][:, :3] = y
+    v[:, 2]["ng"][:, 1] = -1
+    v[:, 2]["ns"][:, 1] = -1
+    v[:, 2]["flags"] = VTX_EMITTER | VTX_DIFFUSE
+    v[:, 2]["prim"] = 2
+    v[:, 2]["material"] = sc.material_index("k")
+    v[:, 2]["light"] = 0
+    p = PMCERE(ds, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), adapt_alpha="off"), seed=9,
+               defines=defines)
+    full = np.zeros((P, p.maxv), layout.PATH_VERTEX)
+    full[:, :3] = v
+    cl.enqueue_copy(ctx.queue, p.verts, full)
+    h = np.zeros(P, layout.PATH_HEADER)
+    h["pixel_x"], h["pixel_y"] = u[:, 0], u[:, 1]
+    h["n_vertices"] = 3
+    h["R"] = 1
+    cl.enqueue_copy(ctx.queue, p.hdr, h)
+    p.members["alive"] = 1
+    p.members["multiplier"] = 1
+    p.members["chain_id_lo"] = np.arange(P)
+    p.e_d = 0.0
+    p._write_alpha()
+    for _ in range(4):  # 100 mutations per chain
+        p.mutate()
+    cl.enqueue_copy(ctx.queue, h, p.hdr)
+    acc = p.stats["mutations_accepted"] / p.stats["mutations_tried"]
+    u2, _, _ = exact_samples(cam, 4 * P, rng, res)
+    return u, np.stack([h["pixel_x"], h["pixel_y"]], -1), u2, acc, res
+
+
+def _final_chi2(u, final, u2, res):
+    P = len(u)
+    bins = [np.linspace(0, res, 9)] * 2
+    h1, _, _ = np.histogram2d(final[:, 0], final[:, 1], bins=bins)
+    # expected counts from a second, independent exact sample set (4x larger; its noise is in the variance)
+    he, _, _ = np.histogram2d(u2[:, 0], u2[:, 1], bins=bins)
+    e = he / he.sum() * P
+    m = e > 5
+    chi2 = float(((h1 - e) ** 2 / (e + e / 4))[m].sum())
+    return chi2, stats.chi2.sf(chi2, m.sum() - 1), int(m.sum())
+
+
+def test_lens_chains_keep_the_target_distribution(ctx):
+    u, final, u2, acc, res = run_invariance_chains(ctx)
+    assert 0.2 < acc < 0.99  # the chains really moved
+    assert np.median(np.hypot(*(final - u).T)) > 1.0
+    chi2, p, cells = _final_chi2(u, final, u2, res)
+    assert p > 1e-3, f"after 100 mutations: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
+
+
+def test_invariance_check_detects_a_wrong_target(ctx):
+    """The same check on a kernel whose target drops the connection edge's geometry term fails."""
+    u, final, u2, acc, res = run_invariance_chains(ctx, defines={"PMC_TEST_DROP_EDGE_GEOMETRY": 1})
+    chi2, p, cells = _final_chi2(u, final, u2, res)
+    assert p < 1e-6, f"a wrong target was not detected: chi2 {chi2:.1f} over {cells} cells"
