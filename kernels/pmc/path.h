@@ -26,21 +26,6 @@
 
 #ifndef MAX_PATH_VERTICES
 #define MAX_PATH_VERTICES 33
-/* target value of a lens-form path whose vertices 0..l are in `prefix` and the rest in `x`:
- * colour = prod_i c_i, f = lum(colour) * G(x_l, x_{l+1}) (the factors that change) */
-typedef struct { float3 colour; float f; } PathValue;
-
-inline PathValue lens_value(const SceneData *s, const __global PathVertex *prefix, const __global PathVertex *x,
-                            int l, int n, float geo) {
-    PathValue r;
-    r.colour = path_colour(s, prefix, x, l + 1, n);
-#ifdef PMC_TEST_DROP_EDGE_GEOMETRY
-    geo = 1.0f;  /* deliberately wrong target, only for the test that shows the invariance check can fail */
-#endif
-    r.f = luminance(r.colour) * geo;
-    return r;
-}
-
 #endif
 
 #define LENS_R1 0.1f   /* smallest lens-perturbation radius, pixels (Veach / Mitsuba) */
@@ -167,6 +152,135 @@ inline int lens_retrace(const SceneData *s, const __global PathVertex *x, int n,
     if (scene_occluded(s, yl.p.xyz, yl.ng.xyz, xn.p.xyz, xn.ng.xyz)) return 0;
     *geo = edge_geometry(yl.p.xyz, &xn);
     return *geo > 0.0f;
+}
+
+/* ---- Veach's caustics perturbation -------------------------------------------------------------
+ * Paths E D S+ (D|L): x1 non-specular, x2..x_{j} specular, x_{j1} (j1 = j + 1) non-specular. The
+ * direction leaving x_{j1} toward the specular chain is perturbed by an angle theta (log-uniform in
+ * [theta1_c, theta2_c], azimuth uniform), traced through the same lobes to a new x1', which is
+ * connected to the eye (giving the new raster point u'). Only u (and the vertices x1..x_j it
+ * determines) change.
+ *
+ * With respect to du the proposal density is p_omega(omega') |d omega' / du'|, and
+ *   C(y) / |d omega'/du'| = lum(prod c_i(y)) |cos_g(x_{j1}) . omega'| (du'/dA(x1'))       (*)
+ * because C's generalised geometry factor of the chain x1' .. x_{j1} is |cos_g(x_{j1})| times
+ * d omega'/dA(x1'), which cancels (docs/pmc.md); du/dA(x1) is the pinhole's raster-per-area factor
+ * W H |cos_g(x1) . w| / (A cos^3(theta_u) d^2). The angular density depends on theta only, but its
+ * range scales with the path (theta2_c = d_c rad_per_pixel lengthE / lengthL, as in Mitsuba), so
+ * T(y->x) / T(x->y) is the ratio of the range weights (the ln(theta2/theta1) = ln(d_c / LENS_R1)
+ * normalisers do not depend on the path). */
+inline int caustic_suitable(const __global PathVertex *x, int n) {
+    if (n < 4) return -1;
+    if (x[1].flags & VTX_SPECULAR) return -1;
+    if (!(x[2].flags & VTX_SPECULAR)) return -1;
+    int j1 = 3;
+    while (j1 < n && (x[j1].flags & VTX_SPECULAR)) ++j1;
+    return j1 < n ? j1 : -1;
+}
+
+/* the camera's smallest angle per pixel (Mitsuba's radPerPixel) */
+inline float rad_per_pixel(const __global Camera *c) {
+    float fy = 2.0f * atan(c->tan_half_fov) / (float)c->height;
+    float fx = 2.0f * atan(c->tan_half_fov * c->aspect) / (float)c->width;
+    return fmin(fx, fy);
+}
+
+/* angle scale of a caustic-form path: rad_per_pixel * lengthE / lengthL (eye edge over the
+ * light-side chain x1 .. x_{j1}); component c's range is [LENS_R1, d_c] times this */
+inline float caustic_angle_scale(const SceneData *s, const __global PathVertex *x, int j1) {
+    float le = length(x[1].p.xyz - x[0].p.xyz), ll = 0.0f;
+    for (int i = 1; i < j1; ++i) ll += length(x[i + 1].p.xyz - x[i].p.xyz);
+    return ll > 0.0f ? rad_per_pixel(s->camera) * le / ll : 0.0f;
+}
+
+/* sum_c alpha_c [theta in component c's range] / ln(d_c / LENS_R1): the path-dependent part of the
+ * angular density (the common 1 / (2 pi theta sin theta) cancels in the acceptance ratio) */
+inline float caustic_range_weight(float theta, float scale, const __global float *radii,
+                                  const __global float *alpha_cdf, int n_comp) {
+    float t = 0.0f, prev = 0.0f;
+    for (int c = 0; c < n_comp; ++c) {
+        float a = alpha_cdf[c] - prev;
+        prev = alpha_cdf[c];
+        if (theta >= LENS_R1 * scale && theta <= radii[c] * scale) t += a / log(radii[c] / LENS_R1);
+    }
+    return t;
+}
+
+/* the mixture's angular density per unit solid angle (reported for the tests) */
+inline float caustic_density(float theta, float scale, const __global float *radii,
+                             const __global float *alpha_cdf, int n_comp) {
+    float st = sin(theta);
+    return st > 0.0f ? caustic_range_weight(theta, scale, radii, alpha_cdf, n_comp) / (2.0f * PI_F * theta * st) : 0.0f;
+}
+
+/* the direction at angle theta, azimuth phi, around unit w */
+inline float3 perturb_direction(float3 w, float theta, float phi) {
+    float3 t, b;
+    make_basis(w, &t, &b);
+    return normalize(cos(theta) * w + sin(theta) * (cos(phi) * t + sin(phi) * b));
+}
+
+/* (*) for a caustic-form path with vertices 0..j1-1 in `a` and the rest in `x` */
+inline float caustic_value(const SceneData *s, const __global PathVertex *a, const __global PathVertex *x,
+                           int j1, int n, float3 *colour) {
+    *colour = path_colour(s, a, x, j1, n);
+    PathVertex x1 = a[1], xj = a[j1 - 1], xl = x[j1];
+    float cos_l = fabs(dot(xl.ng.xyz, normalize(xj.p.xyz - xl.p.xyz)));
+    const __global Camera *c = s->camera;
+    float3 d = x1.p.xyz - c->origin.xyz;
+    float d2 = dot(d, d);
+    float3 w = d * rsqrt(d2);
+    float cos_u = dot(w, c->forward.xyz);
+    float du_dA = (float)(c->width * c->height) * fabs(dot(x1.ng.xyz, w)) /
+                  (c->image_plane_area * cos_u * cos_u * cos_u * d2);
+#ifdef PMC_TEST_DROP_CAUSTIC_JACOBIAN
+    du_dA = 1.0f;  /* deliberately wrong, only for the test that shows the invariance check can fail */
+#endif
+    return luminance(*colour) * cos_l * du_dA;
+}
+
+/* Trace direction w_new from x_{j1} through the chain with the same lobes into y[2..j1-1], hit the
+ * new non-specular y1 and connect it to the eye (y[0]); *px, *py = the new raster point. 0 when
+ * impossible (vertex type or lobe changed, missed, off image, blocked). */
+inline int caustic_retrace(const SceneData *s, const __global PathVertex *x, int j1, float3 w_new,
+                           __global PathVertex *y, float *px, float *py, uint *rays) {
+    PathVertex xl = x[j1];
+    float3 o = offset_point(s, xl.p.xyz, xl.ng.xyz, w_new);
+    float3 d = w_new;
+    for (int i = j1 - 1; i >= 2; --i) {
+        SurfaceHit h;
+        *rays += 1;
+        if (!scene_intersect(s, o, d, FLT_BIG, &h)) return 0;
+        PathVertex xi = x[i];
+        Material m = surface_material(s, h.material, h.prim, h.u, h.v);
+        if (!(m.flags & MAT_FLAG_SPECULAR)) return 0;
+        /* traced from the light side: reflection and refraction directions are symmetric, so the
+         * lobe's outgoing direction for incoming -d is the eye-side direction */
+        float3 w_out, tp;
+        int lobe = (xi.flags & VTX_REFRACT) ? BSDF_LOBE_REFRACT : BSDF_LOBE_REFLECT;
+        if (!specular_bounce(&m, -d, h.ns, h.ng, lobe, TRANSPORT_IMPORTANCE, &w_out, &tp)) return 0;
+        PathVertex v = make_vertex(s, &h, w_out);  /* wo of the eye-first record: toward the eye side */
+        v.flags |= (xi.flags & VTX_REFRACT);
+        y[i] = v;
+        o = offset_point(s, h.p, h.ng, w_out);
+        d = w_out;
+    }
+    SurfaceHit h1;
+    *rays += 1;
+    if (!scene_intersect(s, o, d, FLT_BIG, &h1)) return 0;
+    Material m1 = surface_material(s, h1.material, h1.prim, h1.u, h1.v);
+    if ((m1.flags & MAT_FLAG_SPECULAR) || m1.type == MAT_NULL_BSDF) return 0;
+    const __global Camera *c = s->camera;
+    float imp;
+    if (!camera_project(c, h1.p, px, py, &imp)) return 0;
+    float3 to_eye = normalize(c->origin.xyz - h1.p);
+    y[1] = make_vertex(s, &h1, to_eye);
+    *rays += 1;
+    if (scene_occluded(s, h1.p, h1.ng, c->origin.xyz, -to_eye)) return 0;
+    PathVertex v0 = x[0];
+    v0.ns = (float4)(-to_eye, 0.0f);
+    y[0] = v0;
+    return 1;
 }
 
 /* target value of a lens-form path whose vertices 0..l are in `prefix` and the rest in `x`:

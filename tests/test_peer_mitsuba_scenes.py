@@ -1,0 +1,165 @@
+"""Peer test, part 2: our path tracer against Mitsuba 3's ``path`` on the two other scenes of issue 3.
+
+* ``cornell-box-specular.pbrt`` (shared pbrt-v4 scene, imported with our pbrt importer): glass sphere,
+  near-mirror silver block (GGX alpha 0.05), left-handed pbrt camera (``CameraDesc.handedness ==
+  "left"``, exported to Mitsuba as ``look_at(...) @ scale(-1, 1, 1)``), max_segments 6 (maxdepth 5).
+* ``scenes/dragon/dragon.json``: 100k-triangle glass dragon with smooth shading normals over a grey
+  floor, one small (1 x 1) area light of radiance 2500: camera -> glass -> ... -> light paths are only
+  found by BSDF sampling, so the glass and the caustic are heavy-tailed.
+
+Same statistics as ``tests/test_peer_mitsuba.py`` (helpers imported from it): K seeds of each renderer;
+per block the two-sample Hotelling T^2 of the block means (the dragon scene is grey, R = G = B exactly
+in both renderers, so one channel: T^2 = Welch t^2 with F(1, 2K - 2)), mapped to chi^2 and summed,
+p > 1e-3; whole-image and region Welch tests, two-sided p > 1e-3 each; power: our images x 1.05
+(= the light x 1.05) and our images mirrored left-right must give p < 1e-6.
+
+Regions: the caustic under the glass sphere (bright floor pixels under the sphere's image in a separate
+pilot render of ours, as in the Cornell-box test); for the dragon, the pixels whose primary ray hits
+the glass, and the floor under the head (the head's shadow and caustic, the box x 102..174, y 138..205
+of the 320x240 image from scenes/dragon/README.md, glass pixels removed). Primary-hit masks come from a
+ray cast through the pixel centres (Mitsuba's ``ray_intersect``: geometry only, not the compared images).
+
+Sizes (2 shared cores; the file runs in about 1.5 min): pbrt box 64^2, K = 16 x 256 spp, 8x8 blocks;
+dragon 32x24, K = 24 x 2048 spp, 4x4 blocks. The dragon's per-seed block means are averages of
+16 x 2048 samples; null splits (Mitsuba vs Mitsuba and ours vs ours, 300 random 16/16 splits of 32
+seeds, 4x4 blocks) rejected 2-5 % at 5 % and 0.3-2.3 % at 1 %, so the normal approximation holds.
+
+Run: ``python -m pytest -m peer tests/test_peer_mitsuba_scenes.py -s`` (prints the statistics).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+mi = pytest.importorskip("mitsuba")
+scipy_stats = pytest.importorskip("scipy.stats")
+
+from test_peer_mitsuba import ALPHA, block_means, hotelling_q, region_test, welch_z  # noqa: E402
+
+pytestmark = pytest.mark.peer
+
+REPO = Path(__file__).resolve().parents[1]
+PBRT_SPECULAR = REPO.parent / "shared/scenes/pbrt/cornell-box/cornell-box-specular.pbrt"
+DRAGON = REPO / "scenes" / "dragon" / "dragon.json"
+DRAGON_MESH = REPO.parent / "shared/scenes/meshes/stanford_dragon_100k.ply"
+PILOT_SEED = 10_000
+POWER_P = 1e-6
+
+# name: (path, (W, H), block, K, spp, grey)
+CONFIG = {
+    "cbox-specular": (PBRT_SPECULAR, (64, 64), 8, 16, 256, False),
+    "dragon": (DRAGON, (32, 24), 4, 24, 2048, True),
+}
+
+
+def chi2_blocks(ours, ref, block):
+    """chi^2 over blocks (Hotelling per block, channels of the arrays given); (chi2, dof, p, Welch z)."""
+    A, B = block_means(ours, block), block_means(ref, block)
+    q = hotelling_q(A, B)
+    chi2 = float(np.sum(q))
+    dof = int(q.size * A.shape[-1])
+    return chi2, dof, float(scipy_stats.chi2.sf(chi2, dof)), welch_z(A, B)[0]
+
+
+def delta_transmission_mask(ms, w, h):
+    """(h, w) bool: the primary ray through each pixel centre hits a dielectric (delta transmission)."""
+    sensor = ms.sensors()[0]
+    y, x = np.mgrid[0:h, 0:w]
+    pos = mi.Point2f(((x + 0.5) / w).ravel().astype(np.float32), ((y + 0.5) / h).ravel().astype(np.float32))
+    ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
+    si = ms.ray_intersect(ray)
+    hit = np.zeros(w * h, bool)
+    for sh in ms.shapes():
+        if mi.has_flag(sh.bsdf().flags(), mi.BSDFFlags.DeltaTransmission):
+            hit |= np.array(si.shape == mi.ShapePtr(sh), dtype=bool)
+    return hit.reshape(h, w)
+
+
+def _render_both(scene, res, k, spp):
+    import pyrender_pmc
+    from pyrender_pmc.interop import mitsuba as pm
+    ours = np.stack([pyrender_pmc.render(scene, spp=spp, resolution=res, seed=1 + i).image
+                     for i in range(k)])
+    ms = pm.load(scene, resolution=res, spp=spp)
+    ref = np.stack([pm.render(ms, spp=spp, seed=1 + i) for i in range(k)])
+    return ours, ref, ms
+
+
+@pytest.fixture(scope="module", params=list(CONFIG))
+def renders(request):
+    import pyrender_pmc
+    name = request.param
+    path, res, block, k, spp, grey = CONFIG[name]
+    if not path.exists():
+        pytest.skip(f"{path} not present")
+    if name == "dragon" and not DRAGON_MESH.exists():
+        pytest.skip(f"{DRAGON_MESH} not present")
+    scene = pyrender_pmc.load_scene(path)
+    ours, ref, ms = _render_both(scene, res, k, spp)
+    w, h = res
+    glass = delta_transmission_mask(ms, w, h)
+    regions = {"image": np.ones((h, w), bool)}
+    if name == "cbox-specular":
+        # caustic: bright floor pixels below the sphere's image, chosen in a pilot render of ours
+        pilot = pyrender_pmc.render(scene, spp=spp, resolution=res, seed=PILOT_SEED).image
+        lum = pilot.mean(axis=2)
+        rows, cols = np.nonzero(glass)
+        win = np.zeros_like(glass)
+        win[rows.max() + 1:, max(cols.min() - 4, 0):cols.max() + 5] = True
+        win &= ~glass
+        regions["caustic"] = win & (lum > 2.0 * np.median(lum[win]))
+    else:
+        y, x = np.mgrid[0:h, 0:w]
+        s = w / 320.0
+        regions["glass"] = glass
+        regions["under-head"] = ((x + 0.5 >= 102 * s) & (x + 0.5 <= 175 * s) & (y + 0.5 >= 138 * s)
+                                 & (y + 0.5 <= 206 * s) & ~glass)
+    if grey:
+        for img in (ours, ref):
+            assert np.allclose(img[..., 0], img[..., 1]) and np.allclose(img[..., 0], img[..., 2])
+        ours, ref = ours[..., :1], ref[..., :1]
+    return dict(name=name, scene=scene, ours=ours, ref=ref, block=block, k=k, spp=spp, res=res,
+                regions=regions, variant=mi.variant())
+
+
+def test_handedness(renders):
+    """The pbrt box shows its red wall (x ~ 550) on the right, as pbrt renders it, in both renderers."""
+    if renders["name"] != "cbox-specular":
+        pytest.skip("the dragon has no left/right marker")
+    assert renders["scene"].camera.handedness == "left"
+    w = renders["res"][0]
+    for img in (renders["ours"].mean(0), renders["ref"].mean(0)):
+        left, right = img[:, :w // 8].mean((0, 1)), img[:, -w // 8:].mean((0, 1))
+        assert right[0] > 2 * right[1] and left[1] > 2 * left[0]
+
+
+def test_matches_mitsuba(renders):
+    ours, ref, block = renders["ours"], renders["ref"], renders["block"]
+    chi2, dof, p, z = chi2_blocks(ours, ref, block)
+    w, h = renders["res"]
+    msg = [f"{renders['name']}: variant {renders['variant']}, K={renders['k']} seeds x {renders['spp']} spp, "
+           f"{w}x{h}, {block}x{block} blocks",
+           f"blocks: chi2={chi2:.1f} dof={dof} chi2/dof={chi2 / dof:.3f} p={p:.3g} "
+           f"max|z|={np.abs(z).max():.2f} (negative z: {np.count_nonzero(z < 0)} of {z.size})"]
+    results = {}
+    for rname, m in renders["regions"].items():
+        assert m.sum() >= 4, f"{rname}: region not found ({m.sum()} px)"
+        a, b, rel, zz, pp = results[rname] = region_test(ours, ref, m)
+        msg.append(f"{rname} ({m.sum()} px): ours {np.round(a, 5)} mitsuba {np.round(b, 5)} "
+                   f"rel {np.round(rel, 4)} z {np.round(zz, 2)} p {np.array2string(pp, precision=3)}")
+    text = "\n".join(msg)
+    print(text)
+    assert p > ALPHA, text
+    for rname, r in results.items():
+        assert np.all(r[4] > ALPHA), f"{rname}\n{text}"
+
+
+@pytest.mark.parametrize("wrong", ["light_x1.05", "mirrored"])
+def test_statistic_rejects_wrong_images(renders, wrong):
+    ours, ref = renders["ours"], renders["ref"]
+    bad = ours * 1.05 if wrong == "light_x1.05" else ours[:, :, ::-1]
+    chi2, dof, p, _ = chi2_blocks(bad, ref, renders["block"])
+    print(f"{renders['name']} {wrong}: chi2={chi2:.1f} dof={dof} p={p:.3g}")
+    assert p < POWER_P
