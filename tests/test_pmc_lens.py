@@ -297,3 +297,145 @@ def test_invariance_check_detects_a_wrong_target(ctx):
     u, final, u2, acc, res = run_invariance_chains(ctx, defines={"PMC_TEST_DROP_EDGE_GEOMETRY": 1})
     chi2, p, cells = _final_chi2(u, final, u2, res)
     assert p < 1e-6, f"a wrong target was not detected: chi2 {chi2:.1f} over {cells} cells"
+
+
+# ---- the caustics perturbation: (c) in an analytic scene with a planar mirror ---------------------------
+
+MIRROR_Y = 3.0
+CLIGHT = np.array([[-0.25, 1.0, 0.25], [0.25, 1.0, 0.25], [0.25, 1.0, -0.25], [-0.25, 1.0, -0.25]])  # faces +y
+
+
+def mirror_scene(res):
+    return pp.load_scene({
+        "camera": {"origin": [0.0, 2.0, -4.0], "target": [0.0, 0.0, 0.5], "fov": 40, "resolution": [res, res]},
+        "materials": {"floor": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}, "k": {"type": "null"},
+                      "mirror": {"type": "mirror", "reflectance": [0.9, 0.9, 0.9]}},
+        "shapes": [{"type": "quad", "material": "floor",
+                    "vertices": [[-50, 0, -50], [-50, 0, 50], [50, 0, 50], [50, 0, -50]]},
+                   {"type": "quad", "material": "mirror",
+                    "vertices": [[-2, MIRROR_Y, -2], [2, MIRROR_Y, -2], [2, MIRROR_Y, 2], [-2, MIRROR_Y, 2]]},
+                   {"type": "quad", "material": "k", "emission": [LE] * 3, "vertices": CLIGHT.tolist()}],
+        "integrator": {"max_segments": 3},
+    })
+
+
+def test_mirror_scene_windings():
+    n = np.cross(CLIGHT[1] - CLIGHT[0], CLIGHT[2] - CLIGHT[0])
+    assert n[1] > 0 and n[0] == 0 and n[2] == 0
+
+
+def caustic_target(cam, u, y):
+    """C(u, y) for camera -> floor x1 -> mirror m -> light point y (light faces +y, toward the mirror):
+    rho/pi |cos_1| * 0.9 * |cos_y| / L^2 * Le with L the unfolded length, 0 when the mirror point misses
+    the mirror or the light quad blocks the segment x1 -> m"""
+    o, d = camera_rays(cam, u)
+    t = -o[1] / d[:, 1]
+    x1 = o[None] + t[:, None] * d
+    ystar = y.copy()
+    ystar[:, 1] = 2 * MIRROR_Y - y[:, 1]
+    w = ystar - x1
+    L2 = np.sum(w * w, axis=1)
+    w /= np.sqrt(L2)[:, None]
+    s = (MIRROR_Y - x1[:, 1]) / w[:, 1]
+    m = x1 + s[:, None] * w
+    on_mirror = (np.abs(m[:, 0]) <= 2) & (np.abs(m[:, 2]) <= 2)
+    s1 = (1.0 - x1[:, 1]) / w[:, 1]  # the light plane y = 1 on the way up
+    b = x1 + s1[:, None] * w
+    blocked = (np.abs(b[:, 0]) <= 0.25) & (np.abs(b[:, 2]) <= 0.25)
+    # the camera must see x1 (the light quad could hide it)
+    s2 = (1.0 - o[1]) / d[:, 1]
+    bc = o[None] + s2[:, None] * d
+    hidden = (s2 > 0) & (s2 < t) & (np.abs(bc[:, 0]) <= 0.25) & (np.abs(bc[:, 2]) <= 0.25)
+    ok = (t > 0) & (w[:, 1] > 0) & on_mirror & ~blocked & ~hidden
+    c = 0.5 / np.pi * np.abs(w[:, 1]) * 0.9 * np.abs(w[:, 1]) / L2 * LE
+    return np.where(ok, c, 0.0), x1, m
+
+
+def caustic_exact_samples(cam, n, rng, res):
+    def draw(k):
+        u = rng.uniform(0, res, (k, 2))
+        y = CLIGHT[0] + rng.uniform(0, 1, (k, 1)) * (CLIGHT[1] - CLIGHT[0]) + rng.uniform(0, 1, (k, 1)) * (CLIGHT[3] - CLIGHT[0])
+        return u, y
+    u0, y0 = draw(400000)
+    cmax = 1.2 * caustic_target(cam, u0, y0)[0].max()
+    out = [[], [], [], []]
+    got = 0
+    while got < n:
+        u, y = draw(400000)
+        c, x1, m = caustic_target(cam, u, y)
+        assert c.max() < cmax
+        acc = rng.uniform(0, cmax, c.size) < c
+        for lst, arr in zip(out, (u, y, x1, m)):
+            lst.append(arr[acc])
+        got += int(acc.sum())
+    return [np.concatenate(a)[:n] for a in out]
+
+
+def run_caustic_chains(ctx, defines=None, P=100_000):
+    res = 32
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(23)
+    u, y, x1, m = caustic_exact_samples(cam, P, rng, res)
+    v = np.zeros((P, 4), layout.PATH_VERTEX)
+    o, d = camera_rays(cam, u)
+    v[:, 0]["p"][:, :3] = o
+    v[:, 0]["ng"][:, :3] = cam["forward"][:3]
+    v[:, 0]["ns"][:, :3] = d
+    v[:, 0]["flags"] = VTX_CAMERA
+    v[:, 0]["prim"] = v[:, 0]["material"] = v[:, 0]["light"] = -1
+    v[:, 1]["p"][:, :3] = x1
+    v[:, 1]["ng"][:, 1] = v[:, 1]["ns"][:, 1] = 1
+    v[:, 1]["flags"] = VTX_DIFFUSE
+    v[:, 1]["material"] = sc.material_index("floor")
+    v[:, 1]["light"] = -1
+    v[:, 2]["p"][:, :3] = m
+    n_m = np.cross(np.array([4.0, 0, 0]), np.array([4.0, 0, 4.0]))
+    v[:, 2]["ng"][:, :3] = v[:, 2]["ns"][:, :3] = n_m / np.linalg.norm(n_m)
+    v[:, 2]["flags"] = VTX_SPECULAR
+    v[:, 2]["material"] = sc.material_index("mirror")
+    v[:, 2]["prim"] = 2
+    v[:, 2]["light"] = -1
+    v[:, 3]["p"][:, :3] = y
+    v[:, 3]["ng"][:, 1] = v[:, 3]["ns"][:, 1] = 1
+    v[:, 3]["flags"] = VTX_EMITTER | VTX_DIFFUSE
+    v[:, 3]["prim"] = 4
+    v[:, 3]["material"] = sc.material_index("k")
+    v[:, 3]["light"] = 0
+    p = PMCERE(ds, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), adapt_alpha="off",
+                               perturbations=("caustic",)), seed=29, defines=defines)
+    full = np.zeros((P, p.maxv), layout.PATH_VERTEX)
+    full[:, :4] = v
+    cl.enqueue_copy(ctx.queue, p.verts, full)
+    h = np.zeros(P, layout.PATH_HEADER)
+    h["pixel_x"], h["pixel_y"] = u[:, 0], u[:, 1]
+    h["n_vertices"] = 4
+    h["R"] = 1
+    cl.enqueue_copy(ctx.queue, p.hdr, h)
+    p.members["alive"] = 1
+    p.members["multiplier"] = 1
+    p.members["chain_id_lo"] = np.arange(P)
+    p.e_d = 0.0
+    p._write_alpha()
+    for _ in range(4):
+        p.mutate()
+    cl.enqueue_copy(ctx.queue, h, p.hdr)
+    acc = p.stats["caustic_accepted"] / max(p.stats["caustic_tried"], 1)
+    u2 = caustic_exact_samples(cam, 4 * P, rng, res)[0]
+    return u, np.stack([h["pixel_x"], h["pixel_y"]], -1), u2, acc, res, p.stats
+
+
+def test_caustic_chains_keep_the_target_distribution(ctx):
+    u, final, u2, acc, res, st = run_caustic_chains(ctx)
+    assert st["caustic_tried"] == st["mutations_tried"]  # every path had the caustic form E D S L
+    assert 0.2 < acc < 0.99, acc
+    assert np.median(np.hypot(*(final - u).T)) > 1.0
+    chi2, p, cells = _final_chi2(u, final, u2, res)
+    assert p > 1e-3, f"after 100 caustic mutations: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
+
+
+def test_caustic_invariance_check_detects_a_wrong_jacobian(ctx):
+    u, final, u2, acc, res, st = run_caustic_chains(ctx, defines={"PMC_TEST_DROP_CAUSTIC_JACOBIAN": 1})
+    chi2, p, cells = _final_chi2(u, final, u2, res)
+    assert p < 1e-6, f"a wrong Jacobian was not detected: chi2 {chi2:.1f} over {cells} cells"

@@ -4,11 +4,13 @@
  * (1 - a) * q at x, q = e_d * multiplier * R (luminance; the rgb deposit is q times the path's colour
  * normalised to unit luminance), then moves to y with probability a.
  *
- * Kernel: a mixture over radii d_c (component c chosen with probability alpha_c, independently of
- * the path). Component c is Veach's lens perturbation with the radius log-uniform in [LENS_R1, d_c]
- * and the angle uniform: the offset density depends only on |u' - u|, so each component, and the
- * mixture, is symmetric and a = min(1, C(y) / C(x)) (pmc/path.h). Paths without the lens form
- * E S* D (D|L), proposals off the image, with a changed vertex type, an impossible lobe or a
+ * Kernels: Veach's lens perturbation for paths E S* D (D|L) and his caustics perturbation for paths
+ * E D S+ (D|L) (pmc/path.h), each a mixture over radii d_c (component c chosen with probability
+ * alpha_c, independently of the path). Lens: the offset radius is log-uniform in [LENS_R1, d_c],
+ * the angle uniform; the density depends only on |u' - u|, so a = min(1, C(y) / C(x)). Caustics:
+ * the angle range is scaled to move the image point by about d_c pixels; the acceptance carries
+ * the Jacobian (*) of pmc/path.h and the ratio of the path-dependent angular ranges. Paths of
+ * neither form, proposals off the image, with a changed vertex type, an impossible lobe or a
  * blocked connection have a = 0.
  */
 #include "scene.h"
@@ -21,8 +23,11 @@ inline void deposit(__global float4 *splat, const __global Camera *cam, float px
     if (q > 0.0f && l > 0.0f) splat_add(splat, cam->width, cam->height, px, py, colour * (q / l));
 }
 
+#define PERTURB_LENS 1
+#define PERTURB_CAUSTIC 2
+
 __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
-                         const __global float *radii, const __global float *alpha_cdf, int n_comp,
+                         const __global float *radii, const __global float *alpha_cdf, int n_comp, int enabled,
                          __global PathVertex *verts, __global PathHeader *hdr, __global MemberState *members,
                          __global PathVertex *prop, __global float4 *comp_stats,
                          __global float4 *splat, __global uint *ray_count, int n_members) {
@@ -35,21 +40,28 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
     __global PathVertex *y = prop + (size_t)slot * MAX_PATH_VERTICES;
     PathHeader H = hdr[slot];
     int n = H.n_vertices;
-    int l = lens_suitable(x, n);
-    st.applicable = l >= 0;
+    /* the path's form decides the kernel (the two forms are disjoint and each perturbation keeps
+     * its form, so the selection probability is the same at x and y and cancels) */
+    int l = (enabled & PERTURB_LENS) ? lens_suitable(x, n) : -1;
+    int j1 = (l < 0 && (enabled & PERTURB_CAUSTIC)) ? caustic_suitable(x, n) : -1;
+    int kind = l >= 0 ? PERTURB_LENS : (j1 >= 0 ? PERTURB_CAUSTIC : 0);
+    st.applicable = kind;
     float q = e_d * st.multiplier * H.R;
     ulong chain = ((ulong)st.chain_id_hi << 32) | (ulong)st.chain_id_lo;
     uint rays = 0;
-    float geo_x = 0.0f;
     PathValue vx;
-    if (l >= 0) {
+    float scale_x = 0.0f;
+    if (kind == PERTURB_LENS) {
         PathVertex xn = x[l + 1];
-        geo_x = edge_geometry(x[l].p.xyz, &xn);
-        vx = lens_value(&s, x, x, l, n, geo_x);
+        vx = lens_value(&s, x, x, l, n, edge_geometry(x[l].p.xyz, &xn));
+    } else if (kind == PERTURB_CAUSTIC) {
+        vx.f = caustic_value(&s, x, x, j1, n, &vx.colour);
+        scale_x = caustic_angle_scale(&s, x, x, j1);
     } else {
         vx.colour = path_colour(&s, x, x, n, n);
         vx.f = luminance(vx.colour);
     }
+    int changed = kind == PERTURB_LENS ? l + 1 : j1;  /* vertices 0..changed-1 are replaced */
     float pending = 0.0f;  /* (1 - a) q owed to the current path, flushed when it changes */
     for (int k = 0; k < K; ++k) {
         Rng r = rng_init(seed, RNG_PURPOSE_MUTATE, chain, (uint)(st.steps + k));
@@ -58,7 +70,7 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
         float a = 0.0f;
         PathValue vy;
         float px = H.pixel_x, py = H.pixel_y;
-        if (l >= 0) {
+        if (kind == PERTURB_LENS) {
             float2 off = lens_offset(u.yz, radii[c]);
             px = H.pixel_x + off.x;
             py = H.pixel_y + off.y;
@@ -66,6 +78,18 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
             if (lens_retrace(&s, x, n, l, px, py, y, &geo_y, &rays)) {
                 vy = lens_value(&s, y, x, l, n, geo_y);
                 if (vy.f > 0.0f && isfinite(vy.f)) a = vx.f > 0.0f ? fmin(1.0f, vy.f / vx.f) : 1.0f;
+            }
+        } else if (kind == PERTURB_CAUSTIC && scale_x > 0.0f) {
+            float theta = scale_x * LENS_R1 * exp(u.y * log(radii[c] / LENS_R1));
+            float3 w_old = normalize(x[j1 - 1].p.xyz - x[j1].p.xyz);
+            float3 w_new = perturb_direction(w_old, theta, 2.0f * PI_F * u.z);
+            if (theta < PI_F && caustic_retrace(&s, x, j1, w_new, y, &px, &py, &rays)) {
+                vy.f = caustic_value(&s, y, x, j1, n, &vy.colour);
+                float scale_y = caustic_angle_scale(&s, y, x, j1);
+                float t_xy = caustic_range_weight(theta, scale_x, radii, alpha_cdf, n_comp);
+                float t_yx = caustic_range_weight(theta, scale_y, radii, alpha_cdf, n_comp);
+                float ratio = vx.f > 0.0f ? (vy.f * t_yx) / (vx.f * t_xy) : 1.0f;
+                if (vy.f > 0.0f && isfinite(ratio)) a = fmin(1.0f, ratio);
             }
         }
         float4 cs = comp_stats[slot * n_comp + c];
@@ -80,9 +104,10 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
         if (u.w < a) {
             deposit(splat, camera, H.pixel_x, H.pixel_y, vx.colour, pending);
             pending = 0.0f;
-            for (int i = 0; i <= l; ++i) x[i] = y[i];
+            for (int i = 0; i < changed; ++i) x[i] = y[i];
             H.pixel_x = px; H.pixel_y = py;
             vx = vy;
+            if (kind == PERTURB_CAUSTIC) scale_x = caustic_angle_scale(&s, x, x, j1);
             st.stats.y += 1.0f;
         }
         st.stats.x += 1.0f;

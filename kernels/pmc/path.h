@@ -162,9 +162,10 @@ inline int lens_retrace(const SceneData *s, const __global PathVertex *x, int n,
  * determines) change.
  *
  * With respect to du the proposal density is p_omega(omega') |d omega' / du'|, and
- *   C(y) / |d omega'/du'| = lum(prod c_i(y)) |cos_g(x_{j1}) . omega'| (du'/dA(x1'))       (*)
- * because C's generalised geometry factor of the chain x1' .. x_{j1} is |cos_g(x_{j1})| times
- * d omega'/dA(x1'), which cancels (docs/pmc.md); du/dA(x1) is the pinhole's raster-per-area factor
+ *   C(y) / |d omega'/du'| = lum(prod c_i(y)) |cos_g(x_{j1}) . omega'| (du'/dA(x1')) / |cos_g(x1') . w12'|  (*)
+ * because C's generalised geometry factor of the chain x1' .. x_{j1} is |cos_g(x_{j1})|
+ * (d omega'/dA(x1')) / |cos_g(x1') . w12'| (w12 toward x2; the shading cosine at x1 is in c_1), whose
+ * d omega'/dA(x1') cancels (docs/pmc.md); du/dA(x1) is the pinhole's raster-per-area factor
  * W H |cos_g(x1) . w| / (A cos^3(theta_u) d^2). The angular density depends on theta only, but its
  * range scales with the path (theta2_c = d_c rad_per_pixel lengthE / lengthL, as in Mitsuba), so
  * T(y->x) / T(x->y) is the ratio of the range weights (the ln(theta2/theta1) = ln(d_c / LENS_R1)
@@ -186,10 +187,11 @@ inline float rad_per_pixel(const __global Camera *c) {
 }
 
 /* angle scale of a caustic-form path: rad_per_pixel * lengthE / lengthL (eye edge over the
- * light-side chain x1 .. x_{j1}); component c's range is [LENS_R1, d_c] times this */
-inline float caustic_angle_scale(const SceneData *s, const __global PathVertex *x, int j1) {
-    float le = length(x[1].p.xyz - x[0].p.xyz), ll = 0.0f;
-    for (int i = 1; i < j1; ++i) ll += length(x[i + 1].p.xyz - x[i].p.xyz);
+ * light-side chain x1 .. x_{j1}; vertices below j1 in `a`, x_{j1} in `x`); component c's range is
+ * [LENS_R1, d_c] times this */
+inline float caustic_angle_scale(const SceneData *s, const __global PathVertex *a, const __global PathVertex *x, int j1) {
+    float le = length(a[1].p.xyz - a[0].p.xyz), ll = 0.0f;
+    for (int i = 1; i < j1; ++i) ll += length((i + 1 < j1 ? a[i + 1] : x[i + 1]).p.xyz - a[i].p.xyz);
     return ll > 0.0f ? rad_per_pixel(s->camera) * le / ll : 0.0f;
 }
 
@@ -224,8 +226,11 @@ inline float3 perturb_direction(float3 w, float theta, float phi) {
 inline float caustic_value(const SceneData *s, const __global PathVertex *a, const __global PathVertex *x,
                            int j1, int n, float3 *colour) {
     *colour = path_colour(s, a, x, j1, n);
-    PathVertex x1 = a[1], xj = a[j1 - 1], xl = x[j1];
+    PathVertex x1 = a[1], x2 = a[2], xj = a[j1 - 1], xl = x[j1];
     float cos_l = fabs(dot(xl.ng.xyz, normalize(xj.p.xyz - xl.p.xyz)));
+    /* C carries the shading cosine at x1 in its colour, the chain's generalised geometry factor the
+     * geometric ones: |cos_g(x_{j1})| (d omega / dA(x1)) / |cos_g(x1)| toward x2 */
+    float cos_1c = fabs(dot(x1.ng.xyz, normalize(x2.p.xyz - x1.p.xyz)));
     const __global Camera *c = s->camera;
     float3 d = x1.p.xyz - c->origin.xyz;
     float d2 = dot(d, d);
@@ -236,7 +241,7 @@ inline float caustic_value(const SceneData *s, const __global PathVertex *a, con
 #ifdef PMC_TEST_DROP_CAUSTIC_JACOBIAN
     du_dA = 1.0f;  /* deliberately wrong, only for the test that shows the invariance check can fail */
 #endif
-    return luminance(*colour) * cos_l * du_dA;
+    return cos_1c > 0.0f ? luminance(*colour) * cos_l * du_dA / cos_1c : 0.0f;
 }
 
 /* Trace direction w_new from x_{j1} through the chain with the same lobes into y[2..j1-1], hit the

@@ -50,3 +50,34 @@ __kernel void probe_lens_reverse(SCENE_PARAMS, const __global PathVertex *x, flo
     PathValue vz = lens_value(&s, z, x, l, n_v, gz);
     out[0] = (float4)(1.0f, err, (vy.f / vx.f) * (vz.f / vy.f) - 1.0f, (float)l);
 }
+
+/* caustics move of x by (theta, phi): out[0] = (ok, px', py', f_y), out[1] = (f_x, scale_x, scale_y, j1);
+ * y receives the new prefix; then the reverse move back along x's old direction: out[2] = (ok, max
+ * vertex distance to x, f_back / f_x - 1, 0) */
+__kernel void probe_caustic(SCENE_PARAMS, const __global PathVertex *x, int n_v, float theta, float phi,
+                            __global PathVertex *y, __global PathVertex *z, __global float4 *out) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    if (get_global_id(0) != 0) return;
+    int j1 = caustic_suitable(x, n_v);
+    out[0] = (float4)(0.0f); out[1] = (float4)(0.0f, 0.0f, 0.0f, (float)j1); out[2] = (float4)(0.0f);
+    if (j1 < 0) return;
+    float3 cx, cy, cz;
+    float fx = caustic_value(&s, x, x, j1, n_v, &cx);
+    float sx = caustic_angle_scale(&s, x, x, j1);
+    float3 w_old = normalize(x[j1 - 1].p.xyz - x[j1].p.xyz);
+    float3 w_new = perturb_direction(w_old, theta, phi);
+    float px, py;
+    uint rays = 0;
+    if (!caustic_retrace(&s, x, j1, w_new, y, &px, &py, &rays)) return;
+    for (int j = j1; j < n_v; ++j) y[j] = x[j];
+    float fy = caustic_value(&s, y, x, j1, n_v, &cy);
+    float sy = caustic_angle_scale(&s, y, x, j1);
+    out[0] = (float4)(1.0f, px, py, fy);
+    out[1] = (float4)(fx, sx, sy, (float)j1);
+    float qx, qy;
+    if (!caustic_retrace(&s, y, j1, w_old, z, &qx, &qy, &rays)) { out[2].x = -1.0f; return; }
+    float err = 0.0f;
+    for (int j = 0; j < j1; ++j) err = fmax(err, length(z[j].p.xyz - x[j].p.xyz));
+    float fz = caustic_value(&s, z, x, j1, n_v, &cz);
+    out[2] = (float4)(1.0f, err, fz / fx - 1.0f, 0.0f);
+}

@@ -29,6 +29,7 @@ class PMCSettings:
     spp_estimate: int = 16          # pre-pass samples per pixel for the mean path energy Ẽ
     n_uniform: int = 1              # stratified pool positions per pixel per outer iteration
     lens: str = "veach"
+    perturbations: tuple = ("lens", "caustic")  # which of Veach's perturbations run (paths of the other form stay put)
     regeneration: str = "stratified"
     adapt_alpha: str = "online"     # "online" (consistent), "pilot" (exact: α frozen after a discarded pilot), "off"
     alpha_floor: float = 0.05
@@ -40,6 +41,9 @@ class PMCSettings:
             raise PyrenderPMCError("population and mutations must be positive")
         if not (0 < self.eliminate < 1):
             raise PyrenderPMCError(f"eliminate must be in (0, 1), got {self.eliminate}")
+        bad = set(self.perturbations) - {"lens", "caustic"}
+        if bad or not self.perturbations:
+            raise PyrenderPMCError(f"perturbations must be a non-empty subset of ('lens', 'caustic'), got {self.perturbations!r}")
         if self.lens != "veach":
             raise PyrenderPMCError(f"lens={self.lens!r} is not implemented (available: 'veach')")
         if self.regeneration != "stratified":
@@ -106,7 +110,8 @@ class PMCERE:
         self.next_seed_id = 0
         self.seed_energy = np.zeros(P)       # luminance energy of each slot's seed (for conservation stats)
         self.stats = {"seeds_traced": 0, "seeds_flushed": 0, "chains": 0, "mutations_tried": 0,
-                      "mutations_accepted": 0.0, "lens_tried": 0, "lens_accepted": 0.0, "not_perturbable": 0,
+                      "mutations_accepted": 0.0, "lens_tried": 0, "lens_accepted": 0.0, "caustic_tried": 0, "caustic_accepted": 0.0,
+                      "not_perturbable": 0,
                       "energy_seeded": 0.0, "energy_deposited": 0.0, "per_component": [],
                       "alpha_trajectory": [], "seconds": {}}
         self.seed_records = []               # (seed energy, deposited) per finished seed, for the conservation test
@@ -234,8 +239,10 @@ class PMCERE:
         self.comp_stats[:] = 0
         cl.enqueue_copy(q, self.comp_buf, self.comp_stats)
         P = self.set.population
+        enabled = (1 if "lens" in self.set.perturbations else 0) | (2 if "caustic" in self.set.perturbations else 0)
         self._launch(self.k_mut, P, *self.scene_args, np.uint32(self.seed), np.int32(self.set.mutations),
-                   np.float32(self.e_d), self.radii_buf, self.alpha_buf, np.int32(self.n_comp), self.verts, self.hdr,
+                   np.float32(self.e_d), self.radii_buf, self.alpha_buf, np.int32(self.n_comp), np.int32(enabled),
+                   self.verts, self.hdr,
                    self.members_buf, self.prop, self.comp_buf, self.splat, self.ray_buf, np.int32(P))
         self._pull_members()
         cl.enqueue_copy(q, self.comp_stats, self.comp_buf)
@@ -243,12 +250,14 @@ class PMCERE:
         cs = self.comp_stats[alive].sum(axis=0)
         tried = int(self.members["stats"][alive, 0].sum())
         acc = float(self.members["stats"][alive, 1].sum())
-        appl = self.members["applicable"][alive] == 1
+        kind = self.members["applicable"][alive]
+        ms = self.members["stats"][alive]
         self.stats["mutations_tried"] += tried
         self.stats["mutations_accepted"] += acc
-        self.stats["lens_tried"] += int(self.members["stats"][alive][appl, 0].sum())
-        self.stats["lens_accepted"] += float(self.members["stats"][alive][appl, 1].sum())
-        self.stats["not_perturbable"] += int(self.members["stats"][alive][~appl, 0].sum())
+        for name, k in (("lens", 1), ("caustic", 2)):
+            self.stats[f"{name}_tried"] += int(ms[kind == k, 0].sum())
+            self.stats[f"{name}_accepted"] += float(ms[kind == k, 1].sum())
+        self.stats["not_perturbable"] += int(ms[kind == 0, 0].sum())
         return cs
 
     def eliminate(self):

@@ -12,6 +12,11 @@ Mapping, in short:
   look_at puts the camera's +x ("left") at ``up x forward``, and its image x runs along −x_camera, so
   the image's right is ``forward x up``: the same handedness as ours (checked by
   ``tests/test_peer_mitsuba.py::test_handedness``: the red wall is on the left). No mirroring needed.
+  A left-handed camera (``CameraDesc.handedness == "left"``, pbrt imports: our image is mirrored) gets
+  ``to_world = look_at(...) @ scale(-1, 1, 1)`` (checked on ``cornell-box-specular.pbrt`` by
+  ``tests/test_peer_mitsuba_scenes.py``: red wall on the right in both).
+* not exported (``NotImplementedError``): two-sided emitters (Mitsuba's ``area`` is one-sided) and
+  textured materials.
 * film: ``hdrfilm``, ``rgb``, float32, ``box`` reconstruction filter (Mitsuba's box has a fixed radius of
   0.5 px, the same as ours); sampler ``independent``; integrator ``path`` with
   ``max_depth = scene.max_segments``, ``rr_depth = scene.rr_start``, ``hide_emitters = False``.
