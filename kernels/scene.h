@@ -184,6 +184,13 @@ inline float3 offset_point(const SceneData *s, float3 p, float3 ng, float3 w) {
     return p + (dot(w, ng) >= 0.0f ? s->eps : -s->eps) * ng;
 }
 
+/* Origin offset off a surface along the ray direction w itself. The ray then lies exactly on the
+ * line through p, which the MCMC perturbations need: their transition densities assume the retraced
+ * ray passes through the fixed vertex, and a normal offset would shift every proposal the same way. */
+inline float3 offset_along(const SceneData *s, float3 p, float3 w) {
+    return p + s->eps * w;
+}
+
 /* true when the segment between two surface points is blocked (both endpoints offset). */
 inline bool scene_occluded(const SceneData *s, float3 pa, float3 na, float3 pb, float3 nb) {
     float3 d0 = pb - pa;

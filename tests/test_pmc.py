@@ -59,19 +59,22 @@ def block_statistic(imgs, ref, block=4):
     return chi2, stats.chi2.sf(chi2, z.size), tw
 
 
-@pytest.fixture(scope="module")
-def agreement_runs(cbox):
+def _agreement_images(cbox, **opts):
     res = 32
     ref, _, _ = load_reference()
     f = ref.shape[0] // res
     ref = ref.reshape(res, f, res, f, 3).mean(axis=(1, 3))  # box filter: the same pixels at 32x32
-    imgs = np.array([pp.render(cbox, method="pmc-er-e", resolution=(res, res), seed=s, **AGREE).image
+    imgs = np.array([pp.render(cbox, method="pmc-er-e", resolution=(res, res), seed=s, **{**AGREE, **opts}).image
                      for s in range(200, 208)])
     return imgs, ref
 
 
-def test_cornell_box_agrees_with_path_traced_reference(agreement_runs):
-    imgs, ref = agreement_runs
+@pytest.fixture(scope="module")
+def agreement_runs(cbox):
+    return _agreement_images(cbox)
+
+
+def _assert_agrees(imgs, ref):
     chi2, p, tw = block_statistic(imgs, ref)
     assert p > 1e-3, f"block chi2 {chi2:.1f} over 64 blocks (p = {p:.2e})"
     assert abs(tw) < stats.t.isf(1e-4, 7), f"whole-image t = {tw:.2f}"
@@ -79,6 +82,15 @@ def test_cornell_box_agrees_with_path_traced_reference(agreement_runs):
     c = lum(imgs[:, 29:31, 20:25]).mean(axis=(1, 2))
     tc = (c.mean() - lum(ref[29:31, 20:25]).mean()) / (c.std(ddof=1) / math.sqrt(len(c)))
     assert abs(tc) < stats.t.isf(1e-4, 7), f"caustic t = {tc:.2f}"
+
+
+def test_cornell_box_agrees_with_path_traced_reference(agreement_runs):
+    _assert_agrees(*agreement_runs)
+
+
+@pytest.mark.parametrize("only", ["lens", "caustic"])
+def test_cornell_box_agrees_with_one_perturbation(cbox, only):
+    _assert_agrees(*_agreement_images(cbox, perturbations=(only,)))
 
 
 def test_agreement_statistic_has_power(agreement_runs):
@@ -106,7 +118,8 @@ def test_statistics_and_alpha(cbox):
               "energy_seeded", "energy_deposited", "alpha_trajectory", "per_component", "E_mean", "e_d"):
         assert k in s
     assert 0 < s["lens_accepted"] <= s["lens_tried"] <= s["mutations_tried"]
-    assert s["lens_tried"] + s["not_perturbable"] == s["mutations_tried"]
+    assert 0 < s["caustic_accepted"] <= s["caustic_tried"] <= s["mutations_tried"]
+    assert s["lens_tried"] + s["caustic_tried"] + s["not_perturbable"] == s["mutations_tried"]
     alpha = np.array(s["alpha_trajectory"])
     assert np.allclose(alpha.sum(axis=1), 1) and alpha.min() >= 0.05 - 1e-9
     assert set(s["seconds"]) >= {"prepass", "seeding", "mutation", "render"}

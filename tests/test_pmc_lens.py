@@ -97,12 +97,12 @@ def test_lens_proposals_match_reported_density(ctx, cbox_ds, cbox_seeds, signatu
     chunk = 1 << 17
     scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, chunk * MAXV * layout.PATH_VERTEX.itemsize)
     xb = _path_buf(ctx, path)
+    rb, cb = _buf(ctx, RADII), _buf(ctx, cdf)  # named: buffers must outlive the launches (PoCL frees at release)
     for k in range(0, n, chunk):
         m = min(chunk, n - k)
         part = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, m * 16)
         prg.probe_lens_proposals(ctx.queue, (m,), None, *cbox_ds.args(), np.uint32(1000 + k), xb, np.float32(px),
-                                 np.float32(py), np.int32(len(path)), _buf(ctx, RADII), _buf(ctx, cdf),
-                                 np.int32(3), np.int32(m), scratch, part)
+                                 np.float32(py), np.int32(len(path)), rb, cb, np.int32(3), np.int32(m), scratch, part)
         cl.enqueue_copy(ctx.queue, out[k:k + m], part)
     dx, dy, T = out[:, 0].astype(np.float64), out[:, 1].astype(np.float64), out[:, 2].astype(np.float64)
     r = np.hypot(dx, dy)

@@ -142,7 +142,7 @@ inline int lens_retrace(const SceneData *s, const __global PathVertex *x, int n,
             Material m = surface_material(s, v.material, v.prim, v.u, v.v);
             int lobe = (xi.flags & VTX_REFRACT) ? BSDF_LOBE_REFRACT : BSDF_LOBE_REFLECT;
             if (!specular_bounce(&m, -d, v.ns.xyz, v.ng.xyz, lobe, TRANSPORT_RADIANCE, &w_out, &tp)) return 0;
-            o = offset_point(s, h.p, h.ng, w_out);
+            o = offset_along(s, h.p, w_out);
             d = w_out;
         }
         y[i] = v;
@@ -250,7 +250,7 @@ inline float caustic_value(const SceneData *s, const __global PathVertex *a, con
 inline int caustic_retrace(const SceneData *s, const __global PathVertex *x, int j1, float3 w_new,
                            __global PathVertex *y, float *px, float *py, uint *rays) {
     PathVertex xl = x[j1];
-    float3 o = offset_point(s, xl.p.xyz, xl.ng.xyz, w_new);
+    float3 o = offset_along(s, xl.p.xyz, w_new);
     float3 d = w_new;
     for (int i = j1 - 1; i >= 2; --i) {
         SurfaceHit h;
@@ -267,7 +267,7 @@ inline int caustic_retrace(const SceneData *s, const __global PathVertex *x, int
         PathVertex v = make_vertex(s, &h, w_out);  /* wo of the eye-first record: toward the eye side */
         v.flags |= (xi.flags & VTX_REFRACT);
         y[i] = v;
-        o = offset_point(s, h.p, h.ng, w_out);
+        o = offset_along(s, h.p, w_out);
         d = w_out;
     }
     SurfaceHit h1;

@@ -81,3 +81,27 @@ __kernel void probe_caustic(SCENE_PARAMS, const __global PathVertex *x, int n_v,
     float fz = caustic_value(&s, z, x, j1, n_v, &cz);
     out[2] = (float4)(1.0f, err, fz / fx - 1.0f, 0.0f);
 }
+
+/* n caustics proposals from x (the mutation kernel's sampling): out[i] = (px', py', theta, ok) */
+__kernel void probe_caustic_proposals(SCENE_PARAMS, uint seed, const __global PathVertex *x, int n_v,
+                                      const __global float *radii, const __global float *alpha_cdf, int n_comp,
+                                      int n, __global PathVertex *scratch, __global float4 *out) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    int i = get_global_id(0);
+    if (i >= n) return;
+    Rng r = rng_init(seed, RNG_PURPOSE_TEST, (ulong)i, 0u);
+    float4 u = rng_next4(&r);
+    int j1 = caustic_suitable(x, n_v);
+    out[i] = (float4)(0.0f, 0.0f, 0.0f, -1.0f);
+    if (j1 < 0) return;
+    int c = mixture_component(u.x, alpha_cdf, n_comp);
+    float scale = caustic_angle_scale(&s, x, x, j1);
+    float theta = scale * LENS_R1 * exp(u.y * log(radii[c] / LENS_R1));
+    float3 w_old = normalize(x[j1 - 1].p.xyz - x[j1].p.xyz);
+    float3 w_new = perturb_direction(w_old, theta, 2.0f * PI_F * u.z);
+    __global PathVertex *y = scratch + (size_t)i * MAX_PATH_VERTICES;
+    float px, py;
+    uint rays = 0;
+    int ok = caustic_retrace(&s, x, j1, w_new, y, &px, &py, &rays);
+    out[i] = (float4)(px, py, theta, ok ? 1.0f : 0.0f);
+}

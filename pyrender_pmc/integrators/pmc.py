@@ -105,6 +105,7 @@ class PMCERE:
         self.ray_buf = cl.Buffer(C, mf.READ_WRITE, max(P, 1) * 4)
         cl.enqueue_fill_buffer(self.ctx.queue, self.ray_buf, np.uint32(0), 0, max(P, 1) * 4)
         self.scene_args = self.ds.args()
+        self._live = []
         # bookkeeping
         self.next_chain = 1
         self.next_seed_id = 0
@@ -131,11 +132,20 @@ class PMCERE:
         kernel(self.ctx.queue, (g,), (self.LOCAL,), *args)
 
     def _buf(self, a):
+        """A temporary read-only device copy of a small host array, kept alive until _sync(): PoCL frees
+        a released buffer at once even while an enqueued kernel still reads it (seen here as
+        segfaults and garbage reads), so temporaries must outlive their launches."""
         cl = self.cl
         a = np.ascontiguousarray(a)
         if a.nbytes == 0:
             a = np.zeros(1, a.dtype)
-        return cl.Buffer(self.ctx.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=a)
+        b = cl.Buffer(self.ctx.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=a)
+        self._live.append(b)
+        return b
+
+    def _sync(self):
+        self.ctx.queue.finish()
+        self._live.clear()
 
     def _write_alpha(self):
         cdf = np.cumsum(self.alpha).astype(np.float32)
@@ -230,6 +240,7 @@ class PMCERE:
                 m["deposited"][start] = 0.0
                 self.seed_energy[start] = W[n_c > 0]
                 self.stats["chains"] += int(n_c.sum())
+            self._sync()
         return cursor
 
     # -- one inner step -----------------------------------------------------------------------------------
@@ -294,6 +305,7 @@ class PMCERE:
             m["steps"][restart] = 0
             m["chain_id_lo"][restart] = (ids & 0xFFFFFFFF).astype(np.uint32)
             m["chain_id_hi"][restart] = (ids >> 32).astype(np.uint32)
+            self._sync()
 
     def _finish_chain(self, sl):
         d = float(self.members["deposited"][sl])
@@ -304,15 +316,16 @@ class PMCERE:
             self.seed_records.append((float(self.seed_energy[sl]), self._seed_dep.pop(sl)))
 
     def adapt(self, cs):
-        """α_c ∝ α_c · (energy moved off the pixel per proposal of component c), floored and renormalised."""
+        """α_c ∝ α_c · (energy moved off the pixel per proposal of component c), mixed with the floor so
+        that no component dies: α = floor + (1 - n floor) α'."""
         tried = np.maximum(cs[:, 0], 1.0)
         eff = cs[:, 2] / tried
         if not np.any(eff > 0):
             return
         a = self.alpha * eff
         a = a / a.sum()
-        a = np.maximum(a, self.set.alpha_floor)
-        self.alpha = a / a.sum()
+        floor = min(self.set.alpha_floor, 1.0 / self.n_comp)
+        self.alpha = floor + (1 - self.n_comp * floor) * a  # every component keeps at least the floor
         self._write_alpha()
 
     def truncate(self):
@@ -332,6 +345,7 @@ class PMCERE:
         rem = self.e_d * R * (m["multiplier"][alive] + m["chains_left"][alive]) * K / qe
         self._launch(self.k_rem, alive.size, *self.scene_args, self.verts, self.hdr, self._buf(alive),
                    self._buf(rem.astype(np.float32)), np.int32(alive.size), self.splat)
+        self._sync()
         for sl, r in zip(alive, rem):
             m["deposited"][sl] += r
             m["chains_left"][sl] = 0
@@ -346,6 +360,7 @@ class PMCERE:
         first = self._seed_ids(n)
         self._launch(self.k_seed_dep, n, *self.scene_args, np.uint32(self.seed), np.uint64(first),
                         self._buf(pool[cursor:]), np.int32(n), np.float32(1.0), self.splat)
+        self._sync()
         self.stats["seeds_flushed"] += n
 
     # -- the loops ------------------------------------------------------------------------------------------
