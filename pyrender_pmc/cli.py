@@ -37,17 +37,40 @@ def cmd_render(a) -> int:
     from .scene.loader import load_scene
     scene_path = a.scene or default_scene()
     scene = load_scene(scene_path)
-    res = render(scene, method=a.method, spp=a.spp if a.time is None else None, time=a.time,
+    extra = {}
+    spp = None if a.time is not None else a.spp
+    if a.method == "pmc-er-e":
+        if a.spp is not None:
+            raise PyrenderPMCError("--spp is for --method pt; pmc-er-e's budget is --S/--T/--population (or --time)")
+        spp = None
+        for k in ("population", "mutations", "eliminate", "S", "T", "spp_estimate", "n_uniform", "lens",
+                  "regeneration", "adapt_alpha"):
+            v = getattr(a, k)
+            if v is not None:
+                extra[k] = v
+        if a.radii is not None:
+            extra["radii"] = tuple(a.radii)
+        if a.perturbations is not None:
+            extra["perturbations"] = tuple(a.perturbations)
+    elif spp is None and a.time is None:
+        spp = 64
+    res = render(scene, method=a.method, spp=spp, time=a.time,
                  resolution=a.resolution, device=a.device, seed=a.seed, max_segments=a.max_segments,
-                 progress=not a.quiet)
+                 progress=not a.quiet, **extra)
     exr, png = _outputs(a.output)
     exr.parent.mkdir(parents=True, exist_ok=True)
     res.save(exr)
     res.save(png, exposure=a.exposure)
     st = res.stats
+    if a.method == "pt":
+        what = (f"{st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
+                f"{st['rays_per_second'] / 1e6:.2f} Mrays/s")
+    else:
+        what = (f"{st['mutations_tried']} mutations ({st['lens_accepted'] / max(st['lens_tried'], 1):.0%} of "
+                f"{st['lens_tried']} lens and {st['caustic_accepted'] / max(st['caustic_tried'], 1):.0%} of "
+                f"{st['caustic_tried']} caustics accepted), {st['seconds']['render']:.1f} s")
     msg = (f"{'interrupted: ' if res.interrupted else ''}wrote {exr} and {png}: {st['resolution'][0]}x"
-           f"{st['resolution'][1]}, {st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
-           f"{st['rays_per_second'] / 1e6:.2f} Mrays/s on {st['device']}")
+           f"{st['resolution'][1]}, {what} on {st['device']}")
     print(msg)
     return 130 if res.interrupted else 0
 
@@ -95,12 +118,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scene", nargs="?", help="scene file (.json); default: bundled cornell-box")
     r.add_argument("-o", "--output", default="render", help="output name: writes NAME.exr (linear) and NAME.png (sRGB)")
     g = r.add_mutually_exclusive_group()
-    g.add_argument("--spp", type=int, default=64, help="samples per pixel (default 64)")
+    g.add_argument("--spp", type=int, default=None, help="samples per pixel for --method pt (default 64)")
     g.add_argument("--time", type=float, default=None, help="render for this many seconds instead")
     r.add_argument("--resolution", type=_resolution, default=None, help="WxH, overrides the scene's camera")
     r.add_argument("--device", default=None, help="OpenCL device: P:D, cpu, gpu or a name substring")
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--method", default="pt", choices=["pt"])
+    r.add_argument("--method", default="pt", choices=["pt", "pmc-er-e"])
+    pm = r.add_argument_group("pmc-er-e options (docs/pmc.md)")
+    pm.add_argument("--population", type=int)
+    pm.add_argument("--mutations", type=int, help="K, mutations per member per inner step")
+    pm.add_argument("--radii", type=float, nargs="+", help="perturbation radii in pixels (default 5 10 50)")
+    pm.add_argument("--eliminate", type=float, help="q, fraction stopped per inner step (default 0.4)")
+    pm.add_argument("--S", type=int, help="outer iterations (pools)")
+    pm.add_argument("--T", type=int, help="inner steps per outer iteration (default: enough for the pool)")
+    pm.add_argument("--spp-estimate", type=int, dest="spp_estimate", help="pre-pass spp for the mean energy")
+    pm.add_argument("--n-uniform", type=int, dest="n_uniform", help="stratified seeds per pixel per pool")
+    pm.add_argument("--lens", choices=["veach"])
+    pm.add_argument("--regeneration", choices=["stratified"])
+    pm.add_argument("--perturbations", nargs="+", choices=["lens", "caustic"])
+    pm.add_argument("--adapt-alpha", dest="adapt_alpha", choices=["online", "pilot", "off"])
     r.add_argument("--max-segments", type=int, default=None, help="maximum path length in segments (default: scene's, 32)")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

@@ -439,3 +439,70 @@ def test_caustic_invariance_check_detects_a_wrong_jacobian(ctx):
     u, final, u2, acc, res, st = run_caustic_chains(ctx, defines={"PMC_TEST_DROP_CAUSTIC_JACOBIAN": 1})
     chi2, p, cells = _final_chi2(u, final, u2, res)
     assert p < 1e-6, f"a wrong Jacobian was not detected: chi2 {chi2:.1f} over {cells} cells"
+
+
+# ---- the caustics perturbation: (a) proposals vs the reported density, (b) reverse moves --------------
+
+def test_caustic_proposals_match_reported_density(ctx, cbox_ds, cbox_seeds):
+    """Angles of 10^6 proposals from a fixed E D S S L path (floor <- sphere <- light) against the
+    density the code reports (caustic_density: the mixture over the path's scaled angle ranges)."""
+    path, px, py = find_path(*cbox_seeds, "DSSL")
+    n, chunk = 1_000_000, 1 << 16
+    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
+    cdf = np.cumsum(ALPHA).astype(np.float32)
+    cdf[-1] = 1
+    xb, rb, cb = _path_buf(ctx, path), _buf(ctx, RADII), _buf(ctx, cdf)
+    scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, chunk * MAXV * layout.PATH_VERTEX.itemsize)
+    out = np.empty((n, 4), np.float32)
+    for k in range(0, n, chunk):
+        m = min(chunk, n - k)
+        part = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, m * 16)
+        prg.probe_caustic_proposals(ctx.queue, (m,), None, *cbox_ds.args(), np.uint32(77 + k), xb,
+                                    np.int32(len(path)), rb, cb, np.int32(3), np.int32(m), scratch, part)
+        cl.enqueue_copy(ctx.queue, out[k:k + m], part)
+    theta = out[:, 2].astype(np.float64)
+    # the path's angle scale, from the same formula as the kernel (rad per pixel * lengthE / lengthL)
+    P = path["p"][:, :3].astype(np.float64)
+    cam = cbox_ds.camera[0]
+    rpp = min(2 * math.atan(float(cam["tan_half_fov"])) / int(cam["height"]),
+              2 * math.atan(float(cam["tan_half_fov"]) * float(cam["aspect"])) / int(cam["width"]))
+    scale = rpp * np.linalg.norm(P[1] - P[0]) / sum(np.linalg.norm(P[i + 1] - P[i]) for i in range(1, 4))
+    bounds = np.log(np.concatenate([[0.1], RADII]) * scale)
+    edges = np.unique(np.concatenate([np.linspace(a, b, 9) for a, b in zip(bounds[:-1], bounds[1:])]))
+    hist, _ = np.histogram(np.log(theta), bins=edges)
+    # reported density per solid angle p(theta) / (2 pi sin theta): per unit log-theta it is
+    # sum_c alpha_c [in range] / ln(d_c / 0.1), constant within each bin
+    lnr = np.log(RADII / 0.1)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    per_log = np.array([sum(ALPHA[c] / lnr[c] for c in range(3) if bounds[0] <= t <= bounds[c + 1]) for t in mid])
+    exp = per_log * np.diff(edges) * n
+    assert abs(exp.sum() / n - 1) < 1e-6
+    chi2 = float(((hist - exp) ** 2 / exp).sum())
+    p = stats.chi2.sf(chi2, hist.size - 1)
+    assert p > 1e-3, f"chi2 {chi2:.1f} over {hist.size} bins (p = {p:.2e})"
+    assert (out[:, 3] == 1).mean() > 0.3  # most proposals are possible paths
+
+
+def test_caustic_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds):
+    path, px, py = find_path(*cbox_seeds, "DSSL")
+    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
+    xb = _path_buf(ctx, path)
+    yb = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, MAXV * layout.PATH_VERTEX.itemsize)
+    zb = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, MAXV * layout.PATH_VERTEX.itemsize)
+    ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, 48)
+    rng = np.random.default_rng(8)
+    done = 0
+    for _ in range(200):
+        th, ph = rng.uniform(1e-4, 5e-3), rng.uniform(0, 2 * np.pi)
+        prg.probe_caustic(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.int32(len(path)), np.float32(th),
+                          np.float32(ph), yb, zb, ob)
+        o = np.empty((3, 4), np.float32)
+        cl.enqueue_copy(ctx.queue, o, ob)
+        assert o[1, 3] == 4  # j1: the light vertex
+        if o[0, 0] != 1:
+            continue
+        assert o[2, 0] == 1, "the reverse of a possible caustic move must be possible"
+        assert o[2, 1] < 1e-4 * 559.2, f"reverse move ends {o[2, 1]:.2e} away"
+        assert abs(o[2, 2]) < 2e-3
+        done += 1
+    assert done > 50
