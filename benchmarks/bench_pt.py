@@ -1,6 +1,7 @@
 """Path-tracer throughput: ours (method="pt") against Mitsuba 3's `path` integrator, same scene, same run.
 
     python benchmarks/bench_pt.py [--spp 64] [--runs 5] [--res 256] [--variant llvm_ad_rgb] [--profile]
+                                  [--device 0:0] [--kernels DIR ...]
 
 Canonical Cornell box (scenes/cornell-box/cornell-box.json: max_segments 32, rr_start 5 = Mitsuba's
 max_depth 32, rr_depth 5) at 256x256. Both renderers are warmed first (our kernels built and the BVH
@@ -14,6 +15,11 @@ on a machine shared with other jobs. Ratios ours/Mitsuba are given for wall, ker
 
 --profile adds a breakdown of our time: the same render at max_segments 1, 2, 3, 5, 32 (Mitsuba at the
 same max_depth for comparison) and with ray counting compiled out (-D PT_COUNT_RAYS=0).
+
+--device picks our OpenCL device (as render(device=...), e.g. "1:0" for the second PoCL platform).
+--kernels DIR (repeatable) also times ours with the kernel tree DIR (a full, edited copy of kernels/)
+in the same run, e.g. a proposed kernel change against the committed one; the load average is
+printed before and after.
 """
 from __future__ import annotations
 
@@ -45,9 +51,30 @@ def cpu_name() -> str:
     return platform.processor() or "CPU"
 
 
+DEVICE = None   # --device
+
+
+class kernel_tree:
+    """Context manager: build our kernels from the kernel tree `root` (None: the committed kernels/)."""
+
+    def __init__(self, root):
+        self.root = Path(root).resolve() if root else None
+
+    def __enter__(self):
+        import pyrender_pmc.program as prog
+        self._old = prog.kernel_dir
+        if self.root is not None:
+            prog.kernel_dir = lambda: self.root
+        return self
+
+    def __exit__(self, *exc):
+        import pyrender_pmc.program as prog
+        prog.kernel_dir = self._old
+
+
 def bench_ours(scene, res, spp, runs, max_segments=None, defines=None):
     """(median wall s, median kernel s, rays per sample, device label)."""
-    kw = dict(spp=spp, resolution=(res, res), max_segments=max_segments)
+    kw = dict(spp=spp, resolution=(res, res), max_segments=max_segments, device=DEVICE)
     if defines:
         return _bench_ours_defines(scene, res, spp, runs, max_segments, defines)
     pyrender_pmc.render(scene, seed=999, **dict(kw, spp=max(1, spp // 8)))   # warm: build + BVH cache
@@ -70,7 +97,7 @@ def _bench_ours_defines(scene, res, spp, runs, max_segments, defines):
     from pyrender_pmc.device import get_context
     from pyrender_pmc.integrators.path import PathTracer
     from pyrender_pmc.program import get_program
-    ctx = get_context()
+    ctx = get_context(DEVICE)
     from pyrender_pmc.scene.device import DeviceScene
     ds = DeviceScene(scene, ctx, resolution=(res, res), max_segments=max_segments)
     times = []
@@ -126,25 +153,37 @@ def main(argv=None):
     ap.add_argument("--res", type=int, default=256)
     ap.add_argument("--variant", default="llvm_ad_rgb")
     ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--kernels", action="append", default=[], metavar="DIR")
     a = ap.parse_args(argv)
+    global DEVICE
+    DEVICE = a.device
     scene = pyrender_pmc.load_scene(SCENE)
     n = a.res * a.res * a.spp
     print(f"Cornell box {a.res}x{a.res}, {a.spp} spp, median of {a.runs} warm runs; "
           f"max_segments {scene.max_segments}, rr_start {scene.rr_start}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    la0 = os.getloadavg()[0]
     wall, kern, rps, dev = bench_ours(scene, a.res, a.spp, a.runs)
     c_ours = bench_ours.cpu_seconds
     rows = [("ours pt", dev, wall, n / wall / 1e6, n / kern / 1e6, n / c_ours / 1e6, rps)]
+    for i, root in enumerate(a.kernels):
+        with kernel_tree(root):
+            w_, k_, r_, _ = bench_ours(scene, a.res, a.spp, a.runs)
+        rows.append((f"ours [k{i + 1}]", f"kernels from {root}", w_, n / w_ / 1e6, n / k_ / 1e6,
+                     n / bench_ours.cpu_seconds / 1e6, r_))
     m = bench_mitsuba(scene, a.res, a.spp, a.runs, a.variant)
     if m is not None:
         c_mi = bench_mitsuba.cpu_seconds
         rows.append(("mitsuba path", m[2], m[0], n / m[0] / 1e6, float("nan"), n / c_mi / 1e6, float("nan")))
-    print(f"load average {os.getloadavg()[0]:.1f}")
+    print(f"load average {la0:.2f} (start) -> {os.getloadavg()[0]:.2f} (end)")
     print(f"{'renderer':<14} {'wall s':>7} {'Ms/s wall':>10} {'Ms/s kernel':>12} {'Ms/CPU-s':>9} {'rays/sample':>12}  device")
     for name, dv, w, r1, r2, r3, rp in rows:
         print(f"{name:<14} {w:7.3f} {r1:10.3f} {r2:12.3f} {r3:9.3f} {rp:12.3f}  {dv}")
     if m is not None:
         print(f"ratio ours/Mitsuba: wall {m[0] / wall:.3f}, kernel-only {m[0] / kern:.3f}, "
               f"per CPU-second {c_mi / c_ours:.3f}")
+        for name, _, w_, r1, _, r3, _ in rows[1:-1]:
+            print(f"ratio {name}/Mitsuba: wall {m[0] / w_:.3f}, per CPU-second {r3 / (n / c_mi / 1e6):.3f}")
     if a.profile:
         pspp = max(1, a.spp // 4)
         pn = a.res * a.res * pspp

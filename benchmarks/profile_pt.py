@@ -7,9 +7,8 @@
 Every configuration (platform x kernel source x defines x local size) is built and warmed once, then
 the configurations are timed round-robin, `--runs` rounds of one launch of `--spp` samples per pixel,
 so slow phases of a shared machine hit all of them alike; the median per configuration is printed
-with the load average. `--variant NAME=DIR` builds kernels/integrators/pt.cl from DIR first (DIR holds
-integrators/pt.cl and/or integrators/camera_path.h and shadows kernels/ for those files), e.g. a
-prototype to compare with the committed kernel. `--check` compares each configuration's film with the
+with the load average. `--variant NAME=DIR` builds integrators/pt.cl of the kernel tree DIR (a full,
+edited copy of kernels/, e.g. `cp -r kernels /tmp/v1`) to compare a prototype with the committed kernel. `--check` compares each configuration's film with the
 first one of the same platform after the same samples (bitwise).
 """
 from __future__ import annotations
@@ -38,13 +37,11 @@ SCENE = REPO / "scenes" / "cornell-box" / "cornell-box.json"
 
 
 def build(ctx, root, defines):
-    roots = ([str(root), str(Path(root) / "integrators")] if root else []) + [str(kernel_dir() / "integrators")]
-    src_path = (Path(root) / "integrators" / "pt.cl") if root and (Path(root) / "integrators" / "pt.cl").exists() \
-        else kernel_dir() / "integrators" / "pt.cl"
-    opts = []
-    for r in roots:
-        opts += ["-I", r]
-    opts += build_options(defines)
+    """pt_render built from the kernel tree `root` (a full copy of kernels/; None: kernels/ itself)."""
+    root = Path(root) if root else kernel_dir()
+    src_path = root / "integrators" / "pt.cl"
+    opts = ["-I", str(root / "integrators"), "-I", str(root)]
+    opts += [o for o in build_options(defines) if o not in ("-I", str(kernel_dir()))]
     prg = cl.Program(ctx.context, f'#line 1 "{src_path}"\n' + src_path.read_text())
     prg.build(options=opts, devices=[ctx.device])
     return prg.pt_render
@@ -89,9 +86,10 @@ def main(argv=None):
     ap.add_argument("--variant", action="append", default=[])
     ap.add_argument("--max-segments", type=int, default=None)
     ap.add_argument("--check", action="store_true")
+    ap.add_argument("--no-committed", action="store_true", help="leave the committed kernel out (e.g. under perf)")
     a = ap.parse_args(argv)
     scene = pyrender_pmc.load_scene(SCENE)
-    srcs = [("committed", None, {})]
+    srcs = [] if a.no_committed else [("committed", None, {})]
     for v in a.variant:
         name, d = v.split("=", 1)
         srcs.append((name, d, {}))

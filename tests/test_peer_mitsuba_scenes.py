@@ -125,9 +125,14 @@ def renders(request):
 
 
 def test_handedness(renders):
-    """The pbrt box shows its red wall (x ~ 550) on the right, as pbrt renders it, in both renderers."""
+    """Both renderers show the same orientation (their mean images agree far better than mirrored), and the
+    pbrt box shows its red wall (x ~ 550) on the right, as pbrt renders it."""
+    a, b = renders["ours"].mean(0), renders["ref"].mean(0)
+    same = np.abs(a - b).mean()
+    mirrored = np.abs(a - b[:, ::-1]).mean()
+    assert same < 0.5 * mirrored, (same, mirrored)
     if renders["name"] != "cbox-specular":
-        pytest.skip("the dragon has no left/right marker")
+        return  # the dragon has no coloured left/right marker; the comparison above covers it
     assert renders["scene"].camera.handedness == "left"
     w = renders["res"][0]
     for img in (renders["ours"].mean(0), renders["ref"].mean(0)):
