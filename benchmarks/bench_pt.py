@@ -6,7 +6,9 @@
 Canonical Cornell box (scenes/cornell-box/cornell-box.json: max_segments 32, rr_start 5 = Mitsuba's
 max_depth 32, rr_depth 5) at 256x256. Both renderers are warmed first (our kernels built and the BVH
 cached; Mitsuba's JIT kernels traced and compiled by a first render), then each is timed over `--runs`
-renders of `--spp` samples per pixel with different seeds; the median is reported.
+renders of `--spp` samples per pixel with different seeds, the renderers interleaved round-robin
+(run k of each, then run k + 1) so a change of load on a shared machine hits all alike; the median is
+reported.
 
 Msamples/s = width x height x spp / seconds. "wall" is the whole render call (ours: scene upload +
 launches + read-back; Mitsuba: mi.render incl. film development); "kernel" (ours only) is the time in
@@ -146,6 +148,58 @@ def bench_mitsuba(scene, res, spp, runs, variant, max_depth=None):
     return statistics.median(walls), mi.variant(), label
 
 
+def ours_runner(scene, res, spp, root=None):
+    """One warm render of ours per call (kernels from `root`): returns (wall s, CPU s, kernel s, rays/sample, label)."""
+    kw = dict(spp=spp, resolution=(res, res), device=DEVICE)
+    with kernel_tree(root):
+        pyrender_pmc.render(scene, seed=999, **dict(kw, spp=max(1, spp // 8)))   # warm: build + BVH cache
+
+    def run(seed):
+        with kernel_tree(root):
+            c0, t0 = time.process_time(), time.perf_counter()
+            r = pyrender_pmc.render(scene, seed=seed, **kw)
+            w, c = time.perf_counter() - t0, time.process_time() - c0
+        return w, c, r.stats["seconds"]["kernels"], r.stats["rays"] / r.stats["samples"], r.stats["device"]
+    return run
+
+
+def mitsuba_runner(scene, res, spp, variant):
+    try:
+        import mitsuba as mi
+    except ImportError:
+        return None
+    from pyrender_pmc.interop import mitsuba as pm
+    ms = pm.load(scene, resolution=(res, res), spp=spp, variant=variant)
+    pm.render(ms, spp=spp, seed=999)        # warm: JIT trace + compile
+    try:
+        import drjit as dr
+        threads = dr.thread_count()
+    except Exception:
+        threads = os.cpu_count()
+    label = f"Mitsuba {mi.__version__} {mi.variant()} on {cpu_name()} ({threads} threads)"
+
+    def run(seed):
+        c0, t0 = time.process_time(), time.perf_counter()
+        pm.render(ms, spp=spp, seed=seed)
+        w, c = time.perf_counter() - t0, time.process_time() - c0
+        return w, c, float("nan"), float("nan"), label
+    return run
+
+
+def interleaved(runners, runs):
+    """Time the runners round-robin (run k of every renderer, then run k + 1, ...) so that a change of
+    the machine's load hits all of them alike; per runner the medians of wall, CPU and kernel seconds."""
+    res = {name: [] for name, _ in runners}
+    for k in range(runs):
+        for name, run in runners:
+            res[name].append(run(k))
+    out = {}
+    for name, rs in res.items():
+        out[name] = (statistics.median(r[0] for r in rs), statistics.median(r[1] for r in rs),
+                     statistics.median(r[2] for r in rs), statistics.mean(r[3] for r in rs), rs[-1][4])
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--spp", type=int, default=64)
@@ -163,37 +217,41 @@ def main(argv=None):
     print(f"Cornell box {a.res}x{a.res}, {a.spp} spp, median of {a.runs} warm runs; "
           f"max_segments {scene.max_segments}, rr_start {scene.rr_start}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     la0 = os.getloadavg()[0]
-    wall, kern, rps, dev = bench_ours(scene, a.res, a.spp, a.runs)
-    c_ours = bench_ours.cpu_seconds
-    rows = [("ours pt", dev, wall, n / wall / 1e6, n / kern / 1e6, n / c_ours / 1e6, rps)]
+    runners = [("ours pt", ours_runner(scene, a.res, a.spp))]
     for i, root in enumerate(a.kernels):
-        with kernel_tree(root):
-            w_, k_, r_, _ = bench_ours(scene, a.res, a.spp, a.runs)
-        rows.append((f"ours [k{i + 1}]", f"kernels from {root}", w_, n / w_ / 1e6, n / k_ / 1e6,
-                     n / bench_ours.cpu_seconds / 1e6, r_))
-    m = bench_mitsuba(scene, a.res, a.spp, a.runs, a.variant)
-    if m is not None:
-        c_mi = bench_mitsuba.cpu_seconds
-        rows.append(("mitsuba path", m[2], m[0], n / m[0] / 1e6, float("nan"), n / c_mi / 1e6, float("nan")))
-    print(f"load average {la0:.2f} (start) -> {os.getloadavg()[0]:.2f} (end)")
+        runners.append((f"ours [k{i + 1}]", ours_runner(scene, a.res, a.spp, root)))
+    mrun = mitsuba_runner(scene, a.res, a.spp, a.variant)
+    if mrun is not None:
+        runners.append(("mitsuba path", mrun))
+    med = interleaved(runners, a.runs)
+    print(f"load average {la0:.2f} (start) -> {os.getloadavg()[0]:.2f} (end); runs interleaved round-robin")
     print(f"{'renderer':<14} {'wall s':>7} {'Ms/s wall':>10} {'Ms/s kernel':>12} {'Ms/CPU-s':>9} {'rays/sample':>12}  device")
-    for name, dv, w, r1, r2, r3, rp in rows:
-        print(f"{name:<14} {w:7.3f} {r1:10.3f} {r2:12.3f} {r3:9.3f} {rp:12.3f}  {dv}")
-    if m is not None:
-        print(f"ratio ours/Mitsuba: wall {m[0] / wall:.3f}, kernel-only {m[0] / kern:.3f}, "
-              f"per CPU-second {c_mi / c_ours:.3f}")
-        for name, _, w_, r1, _, r3, _ in rows[1:-1]:
-            print(f"ratio {name}/Mitsuba: wall {m[0] / w_:.3f}, per CPU-second {r3 / (n / c_mi / 1e6):.3f}")
+    for i, (name, _) in enumerate(runners):
+        w, c, k, rp, dv = med[name]
+        if name.startswith("ours [k"):
+            dv = f"kernels from {a.kernels[int(name[7:-1]) - 1]}"
+        print(f"{name:<14} {w:7.3f} {n / w / 1e6:10.3f} {n / k / 1e6:12.3f} {n / c / 1e6:9.3f} {rp:12.3f}  {dv}")
+    if mrun is not None:
+        mw, mc = med["mitsuba path"][:2]
+        for name, _ in runners[:-1]:
+            w, c, k = med[name][:3]
+            print(f"ratio {name}/Mitsuba: wall {mw / w:.3f}, kernel-only {mw / k:.3f}, per CPU-second {mc / c:.3f}")
     if a.profile:
         pspp = max(1, a.spp // 4)
         pn = a.res * a.res * pspp
         print(f"\nprofile ({pspp} spp, median of 3): Msamples/s by max_segments")
-        print(f"{'max_seg':>7} {'ours Ms/s':>10} {'ours rays/s.':>13} {'ours Mrays/s':>13} {'mitsuba Ms/s':>13}")
+        extra = "".join(f" {f'[k{i + 1}] Ms/s':>12}" for i in range(len(a.kernels)))
+        print(f"{'max_seg':>7} {'ours Ms/s':>10} {'ours rays/s.':>13} {'ours Mrays/s':>13}{extra} {'mitsuba Ms/s':>13}")
         for ms_ in (1, 2, 3, 5, 32):
             w, k, rp, _ = bench_ours(scene, a.res, pspp, 3, max_segments=ms_)
+            ks = ""
+            for root in a.kernels:
+                with kernel_tree(root):
+                    _, kk, _, _ = bench_ours(scene, a.res, pspp, 3, max_segments=ms_)
+                ks += f" {pn / kk / 1e6:12.3f}"
             mm = bench_mitsuba(scene, a.res, pspp, 3, a.variant, max_depth=ms_)
             mt = pn / mm[0] / 1e6 if mm else float("nan")
-            print(f"{ms_:7d} {pn / k / 1e6:10.3f} {rp:13.3f} {pn * rp / k / 1e6:13.3f} {mt:13.3f}")
+            print(f"{ms_:7d} {pn / k / 1e6:10.3f} {rp:13.3f} {pn * rp / k / 1e6:13.3f}{ks} {mt:13.3f}")
         w, _, _, _ = bench_ours(scene, a.res, pspp, 3, defines={"PT_COUNT_RAYS": 0})
         w1, _, _, _ = bench_ours(scene, a.res, pspp, 3, defines={"PT_COUNT_RAYS": 1})
         print(f"PT_COUNT_RAYS=0: {pn / w / 1e6:.3f} Ms/s vs =1: {pn / w1 / 1e6:.3f} Ms/s (launch time only)")

@@ -7,6 +7,7 @@ import pytest
 from pyrender_pmc.layout import MATERIAL
 from pyrender_pmc.testing import oracles
 from pyrender_pmc.testing.chi2 import SIGNIFICANCE, chi2_sphere, sidak_alpha
+from pyrender_pmc.testing.probe import Probe as _ProbeBase, f4, as_f4_array  # noqa: F401
 
 cl = pytest.importorskip("pyopencl")
 scipy_stats = pytest.importorskip("scipy.stats")
@@ -62,36 +63,13 @@ def make_materials():
     return arr, index, specs
 
 
-def f4(v):
-    v = list(np.asarray(v, dtype=np.float64).reshape(-1)) + [0.0] * 4
-    return cl.cltypes.make_float4(*v[:4])
 
 
-def as_f4_array(v):
-    v = np.atleast_2d(np.asarray(v, dtype=np.float32))
-    out = np.zeros((v.shape[0], 4), np.float32)
-    out[:, : v.shape[1]] = v
-    return out
-
-
-class Probe:
+class Probe(_ProbeBase):
     def __init__(self, ctx):
-        from pyrender_pmc.program import get_program
-        self.ctx, self.q = ctx, ctx.queue
-        self.prg = get_program(ctx, "testing/sampling_probe.cl")
+        super().__init__(ctx)
         self.mats, self.index, self.specs = make_materials()
         self.mbuf = self.buf(self.mats)
-
-    def buf(self, a):
-        mf = cl.mem_flags
-        return cl.Buffer(self.ctx.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
-
-    def run(self, name, n, out_shape, out_dtype, *args):
-        out = np.empty(out_shape, out_dtype)
-        ob = cl.Buffer(self.ctx.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
-        self.prg.kernel(name)(self.q, (n,), None, *args, ob)
-        cl.enqueue_copy(self.q, out, ob)
-        return out
 
     def sample(self, mat, wo, ns=Z, ng=Z, mode=RADIANCE, n=N, seed=1, step=0):
         frame = as_f4_array(np.stack([wo, ns, ng]))

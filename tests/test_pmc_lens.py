@@ -217,6 +217,49 @@ def exact_samples(cam, n, rng, res):
     return np.concatenate(out_u)[:n], np.concatenate(out_y)[:n], np.concatenate(out_x)[:n]
 
 
+def set_camera_vertex(v, cam, u):
+    """vertex 0 of stored paths (P, n): the camera, with the unit ray direction through raster points u"""
+    o, d = camera_rays(cam, u)
+    v[:, 0]["p"][:, :3] = o
+    v[:, 0]["ng"][:, :3] = cam["forward"][:3]
+    v[:, 0]["ns"][:, :3] = d
+    v[:, 0]["flags"] = VTX_CAMERA
+    v[:, 0]["prim"] = v[:, 0]["material"] = v[:, 0]["light"] = -1
+
+
+def set_vertex(v, j, p, normal, flags, material, prim=0, light=-1):
+    v[:, j]["p"][:, :3] = p
+    v[:, j]["ng"][:, :3] = v[:, j]["ns"][:, :3] = normal
+    v[:, j]["flags"] = flags
+    v[:, j]["material"] = material
+    v[:, j]["prim"] = prim
+    v[:, j]["light"] = light
+
+
+def run_chains(ctx, ds, v, u, settings, seed, defines=None, launches=4):
+    """Run `launches` x K mutations of every stored path (P, n) from raster points u, without deposits;
+    returns the final raster points and the PMCERE (its statistics)."""
+    P, n = v.shape
+    p = PMCERE(ds, settings, seed=seed, defines=defines)
+    full = np.zeros((P, p.maxv), layout.PATH_VERTEX)
+    full[:, :n] = v
+    cl.enqueue_copy(ctx.queue, p.verts, full)
+    h = np.zeros(P, layout.PATH_HEADER)
+    h["pixel_x"], h["pixel_y"] = u[:, 0], u[:, 1]
+    h["n_vertices"] = n
+    h["R"] = 1
+    cl.enqueue_copy(ctx.queue, p.hdr, h)
+    p.members["alive"] = 1
+    p.members["multiplier"] = 1
+    p.members["chain_id_lo"] = np.arange(P)
+    p.e_d = 0.0
+    p._write_alpha()
+    for _ in range(launches):
+        p.mutate()
+    cl.enqueue_copy(ctx.queue, h, p.hdr)
+    return np.stack([h["pixel_x"], h["pixel_y"]], -1), p
+
+
 def run_invariance_chains(ctx, defines=None):
     """final pixel positions of 100k chains started at exact samples, after 100 lens mutations each"""
     res = 32
@@ -226,50 +269,16 @@ def run_invariance_chains(ctx, defines=None):
     rng = np.random.default_rng(17)
     P = 100_000
     u, y, x1 = exact_samples(cam, P, rng, res)
-    # build the stored paths: camera, floor, light
+    # the stored paths: camera, floor, light
     v = np.zeros((P, 3), layout.PATH_VERTEX)
-    o, d = camera_rays(cam, u)
-    v[:, 0]["p"][:, :3] = o
-    v[:, 0]["ng"][:, :3] = cam["forward"][:3]
-    v[:, 0]["ns"][:, :3] = d
-    v[:, 0]["flags"] = VTX_CAMERA
-    v[:, 0]["prim"] = -1
-    v[:, 0]["material"] = -1
-    v[:, 0]["light"] = -1
-    v[:, 1]["p"][:, :3] = x1
-    v[:, 1]["ng"][:, 1] = 1
-    v[:, 1]["ns"][:, 1] = 1
-    v[:, 1]["flags"] = VTX_DIFFUSE
-    v[:, 1]["material"] = sc.material_index("floor")
-    v[:, 1]["light"] = -1
-    v[:, 2]["p"][:, :3] = y
-    v[:, 2]["ng"][:, 1] = -1
-    v[:, 2]["ns"][:, 1] = -1
-    v[:, 2]["flags"] = VTX_EMITTER | VTX_DIFFUSE
-    v[:, 2]["prim"] = 2
-    v[:, 2]["material"] = sc.material_index("k")
-    v[:, 2]["light"] = 0
-    p = PMCERE(ds, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), adapt_alpha="off"), seed=9,
-               defines=defines)
-    full = np.zeros((P, p.maxv), layout.PATH_VERTEX)
-    full[:, :3] = v
-    cl.enqueue_copy(ctx.queue, p.verts, full)
-    h = np.zeros(P, layout.PATH_HEADER)
-    h["pixel_x"], h["pixel_y"] = u[:, 0], u[:, 1]
-    h["n_vertices"] = 3
-    h["R"] = 1
-    cl.enqueue_copy(ctx.queue, p.hdr, h)
-    p.members["alive"] = 1
-    p.members["multiplier"] = 1
-    p.members["chain_id_lo"] = np.arange(P)
-    p.e_d = 0.0
-    p._write_alpha()
-    for _ in range(4):  # 100 mutations per chain
-        p.mutate()
-    cl.enqueue_copy(ctx.queue, h, p.hdr)
+    set_camera_vertex(v, cam, u)
+    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+    set_vertex(v, 2, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=2, light=0)
+    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0),
+                                                    adapt_alpha="off"), seed=9, defines=defines)
     acc = p.stats["mutations_accepted"] / p.stats["mutations_tried"]
     u2, _, _ = exact_samples(cam, 4 * P, rng, res)
-    return u, np.stack([h["pixel_x"], h["pixel_y"]], -1), u2, acc, res
+    return u, final, u2, acc, res
 
 
 def _final_chi2(u, final, u2, res):
@@ -280,7 +289,7 @@ def _final_chi2(u, final, u2, res):
     he, _, _ = np.histogram2d(u2[:, 0], u2[:, 1], bins=bins)
     e = he / he.sum() * P
     m = e > 5
-    chi2 = float(((h1 - e) ** 2 / (e + e / 4))[m].sum())
+    chi2 = float(((h1[m] - e[m]) ** 2 / (e[m] + e[m] / 4)).sum())
     return chi2, stats.chi2.sf(chi2, m.sum() - 1), int(m.sum())
 
 
@@ -379,51 +388,16 @@ def run_caustic_chains(ctx, defines=None, P=100_000):
     rng = np.random.default_rng(23)
     u, y, x1, m = caustic_exact_samples(cam, P, rng, res)
     v = np.zeros((P, 4), layout.PATH_VERTEX)
-    o, d = camera_rays(cam, u)
-    v[:, 0]["p"][:, :3] = o
-    v[:, 0]["ng"][:, :3] = cam["forward"][:3]
-    v[:, 0]["ns"][:, :3] = d
-    v[:, 0]["flags"] = VTX_CAMERA
-    v[:, 0]["prim"] = v[:, 0]["material"] = v[:, 0]["light"] = -1
-    v[:, 1]["p"][:, :3] = x1
-    v[:, 1]["ng"][:, 1] = v[:, 1]["ns"][:, 1] = 1
-    v[:, 1]["flags"] = VTX_DIFFUSE
-    v[:, 1]["material"] = sc.material_index("floor")
-    v[:, 1]["light"] = -1
-    v[:, 2]["p"][:, :3] = m
-    n_m = np.cross(np.array([4.0, 0, 0]), np.array([4.0, 0, 4.0]))
-    v[:, 2]["ng"][:, :3] = v[:, 2]["ns"][:, :3] = n_m / np.linalg.norm(n_m)
-    v[:, 2]["flags"] = VTX_SPECULAR
-    v[:, 2]["material"] = sc.material_index("mirror")
-    v[:, 2]["prim"] = 2
-    v[:, 2]["light"] = -1
-    v[:, 3]["p"][:, :3] = y
-    v[:, 3]["ng"][:, 1] = v[:, 3]["ns"][:, 1] = 1
-    v[:, 3]["flags"] = VTX_EMITTER | VTX_DIFFUSE
-    v[:, 3]["prim"] = 4
-    v[:, 3]["material"] = sc.material_index("k")
-    v[:, 3]["light"] = 0
-    p = PMCERE(ds, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), adapt_alpha="off",
-                               perturbations=("caustic",)), seed=29, defines=defines)
-    full = np.zeros((P, p.maxv), layout.PATH_VERTEX)
-    full[:, :4] = v
-    cl.enqueue_copy(ctx.queue, p.verts, full)
-    h = np.zeros(P, layout.PATH_HEADER)
-    h["pixel_x"], h["pixel_y"] = u[:, 0], u[:, 1]
-    h["n_vertices"] = 4
-    h["R"] = 1
-    cl.enqueue_copy(ctx.queue, p.hdr, h)
-    p.members["alive"] = 1
-    p.members["multiplier"] = 1
-    p.members["chain_id_lo"] = np.arange(P)
-    p.e_d = 0.0
-    p._write_alpha()
-    for _ in range(4):
-        p.mutate()
-    cl.enqueue_copy(ctx.queue, h, p.hdr)
+    set_camera_vertex(v, cam, u)
+    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+    set_vertex(v, 2, m, (0, -1, 0), VTX_SPECULAR, sc.material_index("mirror"), prim=2)  # its winding faces -y
+    set_vertex(v, 3, y, (0, 1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=4, light=0)
+    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0),
+                                                    adapt_alpha="off", perturbations=("caustic",)),
+                          seed=29, defines=defines)
     acc = p.stats["caustic_accepted"] / max(p.stats["caustic_tried"], 1)
     u2 = caustic_exact_samples(cam, 4 * P, rng, res)[0]
-    return u, np.stack([h["pixel_x"], h["pixel_y"]], -1), u2, acc, res, p.stats
+    return u, final, u2, acc, res, p.stats
 
 
 def test_caustic_chains_keep_the_target_distribution(ctx):

@@ -5,6 +5,7 @@ import pytest
 
 from pyrender_pmc.testing import oracles
 from pyrender_pmc.testing.chi2 import SIGNIFICANCE, chi2_test, sidak_alpha
+from pyrender_pmc.testing.probe import Probe as _ProbeBase
 
 cl = pytest.importorskip("pyopencl")
 
@@ -21,23 +22,7 @@ KAT = [
 ]
 
 
-class Probe:
-    def __init__(self, ctx):
-        from pyrender_pmc.program import get_program
-        self.ctx, self.q = ctx, ctx.queue
-        self.prg = get_program(ctx, "testing/sampling_probe.cl")
-
-    def buf(self, a):
-        mf = cl.mem_flags
-        return cl.Buffer(self.ctx.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
-
-    def run(self, name, n, out_shape, out_dtype, *args):
-        out = np.empty(out_shape, out_dtype)
-        ob = cl.Buffer(self.ctx.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
-        self.prg.kernel(name)(self.q, (n,), None, *args, ob)
-        cl.enqueue_copy(self.q, out, ob)
-        return out
-
+class Probe(_ProbeBase):
     def stream(self, n, seed, purpose, path_base, step, n_calls=1):
         return self.run("rng_stream", n, (n * n_calls, 4), np.float32, np.uint32(seed), np.uint32(purpose),
                         np.uint64(path_base), np.uint32(step), np.int32(n_calls))

@@ -5,6 +5,7 @@ import pytest
 
 from pyrender_pmc.testing import oracles
 from pyrender_pmc.testing.chi2 import SIGNIFICANCE, SphereGrid, chi2_sphere, chi2_square, sidak_alpha
+from pyrender_pmc.testing.probe import Probe as _ProbeBase, f4, as_f4_array  # noqa: F401
 
 cl = pytest.importorskip("pyopencl")
 
@@ -14,34 +15,7 @@ N_STAT_TESTS = 3 + len(VNDF_CASES)  # cosine, triangle, chi2 self-test, VNDF cas
 ALPHA = sidak_alpha(SIGNIFICANCE, N_STAT_TESTS)
 
 
-class Probe:
-    def __init__(self, ctx):
-        from pyrender_pmc.program import get_program
-        self.ctx, self.q = ctx, ctx.queue
-        self.prg = get_program(ctx, "testing/sampling_probe.cl")
-
-    def buf(self, a):
-        mf = cl.mem_flags
-        return cl.Buffer(self.ctx.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
-
-    def run(self, name, n, out_shape, out_dtype, *args):
-        out = np.empty(out_shape, out_dtype)
-        ob = cl.Buffer(self.ctx.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
-        self.prg.kernel(name)(self.q, (n,), None, *args, ob)
-        cl.enqueue_copy(self.q, out, ob)
-        return out
-
-
-def f4(v):
-    v = list(np.asarray(v, dtype=np.float64).reshape(-1)) + [0.0] * 4
-    return cl.cltypes.make_float4(*v[:4])
-
-
-def as_f4_array(v):
-    v = np.asarray(v, dtype=np.float32)
-    out = np.zeros((v.shape[0], 4), np.float32)
-    out[:, : v.shape[1]] = v
-    return out
+Probe = _ProbeBase
 
 
 @pytest.fixture(scope="module")
