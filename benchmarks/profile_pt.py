@@ -10,6 +10,13 @@ so slow phases of a shared machine hit all of them alike; the median per configu
 with the load average. `--variant NAME=DIR` builds integrators/pt.cl of the kernel tree DIR (a full,
 edited copy of kernels/, e.g. `cp -r kernels /tmp/v1`) to compare a prototype with the committed kernel. `--check` compares each configuration's film with the
 first one of the same platform after the same samples (bitwise).
+
+Where the time goes inside the kernel: PoCL keeps the big device functions out of line
+(trace_camera_path, bvh_closest_hit_stats, bvh_any_hit_stats, bsdf_sample, ...), so a sampling
+profiler attributes them directly:
+
+    perf record -o /tmp/pt.data python benchmarks/profile_pt.py --spp 8 --runs 3 --no-committed --variant v=DIR
+    perf report -i /tmp/pt.data --no-children --sort sym
 """
 from __future__ import annotations
 

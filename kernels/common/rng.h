@@ -25,22 +25,25 @@ typedef struct {
 } Rng;
 
 inline uint mulhilo32(uint a, uint b, uint *hi) {
-    *hi = mul_hi(a, b);
-    return a * b;
+    ulong p = (ulong)a * (ulong)b;
+    *hi = (uint)(p >> 32);
+    return (uint)p;
 }
 
 inline uint4 philox4x32_10(uint4 c, uint2 k) {
     const uint M0 = 0xD2511F53u, M1 = 0xCD9E8D57u;
     const uint W0 = 0x9E3779B9u, W1 = 0xBB67AE85u;
+    uint c0 = c.x, c1 = c.y, c2 = c.z, c3 = c.w, k0 = k.x, k1 = k.y;
     for (int r = 0; r < 10; ++r) {
-        uint hi0, hi1;
-        uint lo0 = mulhilo32(M0, c.x, &hi0);
-        uint lo1 = mulhilo32(M1, c.z, &hi1);
-        c = (uint4)(hi1 ^ c.y ^ k.x, lo1, hi0 ^ c.w ^ k.y, lo0);
-        k.x += W0;
-        k.y += W1;
+        ulong p0 = (ulong)M0 * (ulong)c0;
+        ulong p1 = (ulong)M1 * (ulong)c2;
+        uint n0 = (uint)(p1 >> 32) ^ c1 ^ k0;
+        uint n2 = (uint)(p0 >> 32) ^ c3 ^ k1;
+        c1 = (uint)p1; c3 = (uint)p0; c0 = n0; c2 = n2;
+        k0 += W0;
+        k1 += W1;
     }
-    return c;
+    return (uint4)(c0, c1, c2, c3);
 }
 
 /* uniform float in [0, 1) from the top 24 bits */
