@@ -84,7 +84,7 @@ def main():
         ds = DeviceScene(sc, ctx, resolution=res)
         pt_rays, pt_samples = bench_pt(ds, spp=4, repeats=a.repeats)
         (m_rays, m_rate, rpm), kinds, np_frac = bench_mutations(
-            ds, PMCSettings(population=5000, mutations=20), steps=3, repeats=a.repeats)
+            ds, PMCSettings(population=5000, mutations=20, n_uniform=16), steps=3, repeats=a.repeats)
         ratio = m_rays / pt_rays
         print(f"| {name} | {res[0]}x{res[1]} | {pt_rays / 1e6:.2f} | {pt_samples / 1e6:.3f} | {m_rays / 1e6:.2f} | "
               f"{m_rate / 1e6:.3f} | {rpm:.2f} | {ratio:.2f}x ({'met' if ratio >= 0.7 else 'NOT met'}) | "

@@ -51,11 +51,15 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
     uint rays = 0;
     PathValue vx;
     float scale_x = 0.0f;
+    /* colour of the vertices no proposal changes (lens: l+2.., caustics: j1+1..), computed once */
+    float3 suffix = (float3)(1.0f);
     if (kind == PERTURB_LENS) {
         PathVertex xn = x[l + 1];
-        vx = lens_value(&s, x, x, l, n, edge_geometry(x[l].p.xyz, &xn));
+        suffix = path_colour_range(&s, x, x, 0, l + 2, n, n);
+        vx = lens_value_cached(&s, x, x, l, n, edge_geometry(x[l].p.xyz, &xn), suffix);
     } else if (kind == PERTURB_CAUSTIC) {
-        vx.f = caustic_value(&s, x, x, j1, n, &vx.colour);
+        suffix = path_colour_range(&s, x, x, 0, j1 + 1, n, n);
+        vx.f = caustic_value_cached(&s, x, x, j1, n, suffix, &vx.colour);
         scale_x = caustic_angle_scale(&s, x, x, j1);
     } else {
         vx.colour = path_colour(&s, x, x, n, n);
@@ -76,7 +80,7 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
             py = H.pixel_y + off.y;
             float geo_y;
             if (lens_retrace(&s, x, n, l, px, py, y, &geo_y, &rays)) {
-                vy = lens_value(&s, y, x, l, n, geo_y);
+                vy = lens_value_cached(&s, y, x, l, n, geo_y, suffix);
                 if (vy.f > 0.0f && isfinite(vy.f)) a = vx.f > 0.0f ? fmin(1.0f, vy.f / vx.f) : 1.0f;
             }
         } else if (kind == PERTURB_CAUSTIC && scale_x > 0.0f) {
@@ -84,7 +88,7 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
             float3 w_old = normalize(x[j1 - 1].p.xyz - x[j1].p.xyz);
             float3 w_new = perturb_direction(w_old, theta, 2.0f * PI_F * u.z);
             if (theta < PI_F && caustic_retrace(&s, x, j1, w_new, y, &px, &py, &rays)) {
-                vy.f = caustic_value(&s, y, x, j1, n, &vy.colour);
+                vy.f = caustic_value_cached(&s, y, x, j1, n, suffix, &vy.colour);
                 float scale_y = caustic_angle_scale(&s, y, x, j1);
                 float t_xy = caustic_range_weight(theta, scale_x, radii, alpha_cdf, n_comp);
                 float t_yx = caustic_range_weight(theta, scale_y, radii, alpha_cdf, n_comp);

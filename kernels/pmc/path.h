@@ -78,11 +78,11 @@ inline float3 vertex_colour(const SceneData *s, const PathVertex *v, float3 p_pr
     return bsdf_eval(&m, wo, wi, v->ns.xyz, v->ng.xyz, TRANSPORT_RADIANCE) * fabs(dot(wi, v->ns.xyz));
 }
 
-/* prod_{i=1}^{n-1} c_i over a path whose vertices 0..split-1 are in `a` and split..n-1 in `b` */
-inline float3 path_colour(const SceneData *s, const __global PathVertex *a, const __global PathVertex *b,
-                          int split, int n) {
+/* prod_{i=i0}^{i1-1} c_i over a path whose vertices 0..split-1 are in `a` and split..n-1 in `b` */
+inline float3 path_colour_range(const SceneData *s, const __global PathVertex *a, const __global PathVertex *b,
+                                int split, int i0, int i1, int n) {
     float3 c = (float3)(1.0f);
-    for (int i = 1; i < n; ++i) {
+    for (int i = i0; i < i1; ++i) {
         const __global PathVertex *pi = i < split ? a + i : b + i;
         const __global PathVertex *pp = (i - 1) < split ? a + i - 1 : b + i - 1;
         PathVertex v = *pi;
@@ -93,6 +93,12 @@ inline float3 path_colour(const SceneData *s, const __global PathVertex *a, cons
         if (!(max3(c) > 0.0f)) return (float3)(0.0f);
     }
     return c;
+}
+
+/* prod_{i=1}^{n-1} c_i of the whole path */
+inline float3 path_colour(const SceneData *s, const __global PathVertex *a, const __global PathVertex *b,
+                          int split, int n) {
+    return path_colour_range(s, a, b, split, 1, n, n);
 }
 
 /* index l of the first non-specular vertex from the eye if the path has the lens form
@@ -223,9 +229,18 @@ inline float3 perturb_direction(float3 w, float theta, float phi) {
 }
 
 /* (*) for a caustic-form path with vertices 0..j1-1 in `a` and the rest in `x` */
+inline float caustic_value_cached(const SceneData *s, const __global PathVertex *a, const __global PathVertex *x,
+                                  int j1, int n, float3 suffix, float3 *colour);
+
 inline float caustic_value(const SceneData *s, const __global PathVertex *a, const __global PathVertex *x,
                            int j1, int n, float3 *colour) {
-    *colour = path_colour(s, a, x, j1, n);
+    return caustic_value_cached(s, a, x, j1, n, path_colour_range(s, x, x, 0, j1 + 1, n, n), colour);
+}
+
+/* with the colour of the unchanged vertices j1+1.. given (the mutation kernel caches it) */
+inline float caustic_value_cached(const SceneData *s, const __global PathVertex *a, const __global PathVertex *x,
+                                  int j1, int n, float3 suffix, float3 *colour) {
+    *colour = path_colour_range(s, a, x, j1, 1, j1 + 1, n) * suffix;
     PathVertex x1 = a[1], x2 = a[2], xj = a[j1 - 1], xl = x[j1];
     float cos_l = fabs(dot(xl.ng.xyz, normalize(xj.p.xyz - xl.p.xyz)));
     /* C carries the shading cosine at x1 in its colour, the chain's generalised geometry factor the
@@ -292,15 +307,21 @@ inline int caustic_retrace(const SceneData *s, const __global PathVertex *x, int
  * colour = prod_i c_i, f = lum(colour) * G(x_l, x_{l+1}) (the factors that change) */
 typedef struct { float3 colour; float f; } PathValue;
 
-inline PathValue lens_value(const SceneData *s, const __global PathVertex *prefix, const __global PathVertex *x,
-                            int l, int n, float geo) {
+/* with the colour of the unchanged vertices l+2.. given (the mutation kernel caches it per member) */
+inline PathValue lens_value_cached(const SceneData *s, const __global PathVertex *prefix, const __global PathVertex *x,
+                                   int l, int n, float geo, float3 suffix) {
     PathValue r;
-    r.colour = path_colour(s, prefix, x, l + 1, n);
+    r.colour = path_colour_range(s, prefix, x, l + 1, 1, min(l + 2, n), n) * suffix;
 #ifdef PMC_TEST_DROP_EDGE_GEOMETRY
     geo = 1.0f;  /* deliberately wrong target, only for the test that shows the invariance check can fail */
 #endif
     r.f = luminance(r.colour) * geo;
     return r;
+}
+
+inline PathValue lens_value(const SceneData *s, const __global PathVertex *prefix, const __global PathVertex *x,
+                            int l, int n, float geo) {
+    return lens_value_cached(s, prefix, x, l, n, geo, path_colour_range(s, x, x, 0, l + 2, n, n));
 }
 
 #endif
