@@ -18,7 +18,9 @@ METHODS = ("pt", "pmc-er-e")
 @dataclass
 class RenderResult:
     image: np.ndarray          # HxWx3 float32, linear RGB (mean radiance per pixel)
-    variance: np.ndarray       # HxWx3 float32, variance of the per-pixel mean (from the second moment)
+    variance: np.ndarray       # HxWx3 float32, variance of the per-pixel mean (from the second moment);
+                               # NaN for pmc-er-e, whose deposits are correlated across pixels (estimate
+                               # its variance from independent seeds)
     stats: dict = field(default_factory=dict)
     interrupted: bool = False
 

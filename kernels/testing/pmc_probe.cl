@@ -105,3 +105,29 @@ __kernel void probe_caustic_proposals(SCENE_PARAMS, uint seed, const __global Pa
     int ok = caustic_retrace(&s, x, j1, w_new, y, &px, &py, &rays);
     out[i] = (float4)(px, py, theta, ok ? 1.0f : 0.0f);
 }
+
+/* connect() and bounce() of scene.h on a stored path x (n_v vertices):
+ * out[0] = connect(x1 -> x2) with x1's eye-side direction and x2's next direction (0 at the path end);
+ * out[1] = (path_colour(x) * edge_geometry(x1, x2), 0) — for E D (D|L) paths the two must agree;
+ * out[2 + i] for each specular vertex i: (bounce's direction . true direction to x_{i+1}, |throughput -
+ * vertex colour|, 0, 1). */
+__kernel void probe_connect_bounce(SCENE_PARAMS, const __global PathVertex *x, int n_v, __global float4 *out) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    if (get_global_id(0) != 0) return;
+    PathVertex a = x[1], b = x[2];
+    float3 wa = normalize(x[0].p.xyz - a.p.xyz);
+    float3 wb = n_v > 3 ? normalize(x[3].p.xyz - b.p.xyz) : (float3)(0.0f);
+    out[0] = (float4)(connect(&s, &a, wa, &b, wb, TRANSPORT_RADIANCE), 0.0f);
+    float3 c = path_colour(&s, x, x, n_v, n_v);
+    out[1] = (float4)(c * edge_geometry(a.p.xyz, &b), 0.0f);
+    for (int i = 1; i + 1 < n_v; ++i) {
+        out[2 + i] = (float4)(0.0f);
+        PathVertex v = x[i];
+        if (!(v.flags & VTX_SPECULAR)) continue;
+        float3 w_in = normalize(x[i - 1].p.xyz - v.p.xyz), w_out, tp;
+        if (!bounce(&s, &v, w_in, TRANSPORT_RADIANCE, &w_out, &tp)) { out[2 + i] = (float4)(-2.0f, 0.0f, 0.0f, 1.0f); continue; }
+        float3 truth = normalize(x[i + 1].p.xyz - v.p.xyz);
+        float3 col = vertex_colour(&s, &v, x[i - 1].p.xyz, x[i + 1].p.xyz, 1);
+        out[2 + i] = (float4)(dot(w_out, truth), length(tp - col), 0.0f, 1.0f);
+    }
+}
