@@ -81,6 +81,15 @@ def _path_buf(ctx, path):
     return _buf(ctx, pad)
 
 
+def _reverse_probe(ctx, path, out_bytes):
+    """the probe program, the stored path x, two path buffers (y, then back to z) and an output buffer"""
+    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
+    size = MAXV * layout.PATH_VERTEX.itemsize
+    rw = cl.mem_flags.READ_WRITE
+    return (prg, _path_buf(ctx, path), cl.Buffer(ctx.context, rw, size), cl.Buffer(ctx.context, rw, size),
+            cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, out_bytes))
+
+
 RADII = np.array([5.0, 10.0, 50.0], np.float32)
 ALPHA = np.array([0.5, 0.3, 0.2])
 
@@ -135,11 +144,7 @@ def test_lens_proposals_match_reported_density(ctx, cbox_ds, cbox_seeds, signatu
 @pytest.mark.parametrize("signature", ["DL", "SSDL", "DDL"])
 def test_lens_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds, signature):
     path, px, py = find_path(*cbox_seeds, signature)
-    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
-    xb = _path_buf(ctx, path)
-    yb = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, MAXV * layout.PATH_VERTEX.itemsize)
-    zb = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, MAXV * layout.PATH_VERTEX.itemsize)
-    ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, 16)
+    prg, xb, yb, zb, ob = _reverse_probe(ctx, path, out_bytes=16)
     rng = np.random.default_rng(5)
     done = 0
     scale = 559.2  # the box's size
@@ -459,11 +464,7 @@ def test_caustic_proposals_match_reported_density(ctx, cbox_ds, cbox_seeds):
 
 def test_caustic_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds):
     path, px, py = find_path(*cbox_seeds, "DSSL")
-    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
-    xb = _path_buf(ctx, path)
-    yb = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, MAXV * layout.PATH_VERTEX.itemsize)
-    zb = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, MAXV * layout.PATH_VERTEX.itemsize)
-    ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, 48)
+    prg, xb, yb, zb, ob = _reverse_probe(ctx, path, out_bytes=48)
     rng = np.random.default_rng(8)
     done = 0
     for _ in range(200):
