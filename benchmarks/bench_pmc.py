@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pyopencl as cl
 
 import pyrender_pmc as pp
 from pyrender_pmc.integrators.path import PathTracer

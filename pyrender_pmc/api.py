@@ -161,11 +161,9 @@ def _render_pmc(scene, time_budget, resolution, device, seed, max_segments, rr_s
     t0 = _time.perf_counter()
     pmc = PMCERE(ds, settings, seed=seed)
     t_build = _time.perf_counter() - t0
-    bar = None
-    cb = None
+    bar = cb = None
     if progress:
         from tqdm import tqdm
-        T = settings.T if settings.T is not None else None
         bar = tqdm(total=None, unit="step", desc="pmc-er-e")
 
         def cb(s, t, T):

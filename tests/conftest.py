@@ -1,7 +1,6 @@
 """Shared fixtures: one OpenCL context per available device (PoCL CPU always; GPU when present)."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np

@@ -12,8 +12,6 @@ import json
 import subprocess
 from pathlib import Path
 
-import numpy as np
-
 import pyrender_pmc as pp
 
 HERE = Path(__file__).resolve().parent

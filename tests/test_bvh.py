@@ -1,7 +1,6 @@
 """BVH build (pyrender_pmc/accel/bvh.py) and traversal (kernels/bvh/traverse.h via kernels/bvh/trace.cl)."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np

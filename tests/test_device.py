@@ -1,5 +1,4 @@
 """Device selection, program building/caching, build-error reporting, struct layout self-test."""
-import os
 
 import numpy as np
 import pytest

@@ -2,7 +2,6 @@
 back renders the same image; material mapping; malformed files."""
 import json
 import math
-import warnings
 
 import numpy as np
 import pytest

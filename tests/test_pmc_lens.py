@@ -485,18 +485,24 @@ def test_caustic_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds):
 
 # ---- the path-space device functions of scene.h on stored paths ----------------------------------------
 
+def _connect_bounce_probe(ctx, ds, path):
+    """rows of probe_connect_bounce (kernels/testing/pmc_probe.cl) for one stored path"""
+    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
+    xb = _path_buf(ctx, path)
+    ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, 16 * (MAXV + 2))
+    prg.probe_connect_bounce(ctx.queue, (1,), None, *ds.args(), xb, np.int32(len(path)), ob)
+    o = np.empty((MAXV + 2, 4), np.float32)
+    cl.enqueue_copy(ctx.queue, o, ob)
+    return o
+
+
 @pytest.mark.parametrize("signature", ["DL", "DDL"])
 def test_connect_equals_path_colour_times_edge_geometry(ctx, cbox_ds, cbox_seeds, signature):
     """connect(x1 -> x2) on a stored E D (D|L) path = f_1 |cos_s1| |cos_g2| / d^2 f_2 (or Le), the same
     factors the target C uses (its colour times the changed edge's geometry); on a D L path it is the
     whole of C."""
     path, _, _ = find_path(*cbox_seeds, signature)
-    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
-    xb = _path_buf(ctx, path)
-    ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, 16 * (MAXV + 2))
-    prg.probe_connect_bounce(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.int32(len(path)), ob)
-    o = np.empty((MAXV + 2, 4), np.float32)
-    cl.enqueue_copy(ctx.queue, o, ob)
+    o = _connect_bounce_probe(ctx, cbox_ds, path)
     assert o[0, :3].max() > 0
     if signature == "DL":
         np.testing.assert_allclose(o[0, :3], o[1, :3], rtol=1e-4)
@@ -504,7 +510,7 @@ def test_connect_equals_path_colour_times_edge_geometry(ctx, cbox_ds, cbox_seeds
         x2, x3 = path[2], path[3]
         w = x3["p"][:3].astype(np.float64) - x2["p"][:3]
         cos_s2 = abs(np.dot(x2["ns"][:3], w / np.linalg.norm(w)))
-        le = np.array([18.4, 15.6, 8.0])  # the Cornell box light's radiance
+        le = cbox_ds.lights["radiance"][x3["light"], :3]
         np.testing.assert_allclose(o[1, :3] / o[0, :3], cos_s2 * le, rtol=1e-4)
 
 
@@ -512,12 +518,7 @@ def test_bounce_follows_the_stored_specular_chain(ctx, cbox_ds, cbox_seeds):
     """bounce() through each stored specular vertex of an E S S D L path (through the glass sphere), with the
     recorded lobe, points at the next stored vertex, and its throughput is the vertex's colour."""
     path, _, _ = find_path(*cbox_seeds, "SSDL")
-    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
-    xb = _path_buf(ctx, path)
-    ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, 16 * (MAXV + 2))
-    prg.probe_connect_bounce(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.int32(len(path)), ob)
-    o = np.empty((MAXV + 2, 4), np.float32)
-    cl.enqueue_copy(ctx.queue, o, ob)
+    o = _connect_bounce_probe(ctx, cbox_ds, path)
     checked = o[3:5]  # vertices 1 and 2 are the sphere's
     assert np.all(checked[:, 3] == 1)
     assert np.all(checked[:, 0] > 1 - 1e-5), checked[:, 0]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -187,7 +187,7 @@ class PMCERE:
     # -- pools ------------------------------------------------------------------------------------------
     def stratified_pool(self):
         """N_uniform jittered positions per pixel (stratified on a grid when N_uniform is square), shuffled."""
-        W, H = self.ds.width, self.ds.height
+        W = self.ds.width
         n = self.set.n_uniform
         g = int(round(math.sqrt(n)))
         ys, xs = np.divmod(np.arange(self.n_pixels), W)
@@ -224,8 +224,7 @@ class PMCERE:
             # ERPT's chain count: E[n_c] = W / (M e_d) = W / Ẽ chains of expected length M
             n_c = np.floor(self.rng.random(take) + W / (self.set.M * self.e_d)).astype(np.int64)
             start = slots[n_c > 0]
-            for sl, w in zip(slots[n_c == 0], W[n_c == 0]):
-                self.seed_records.append((w, 0.0))
+            self.seed_records.extend((w, 0.0) for w in W[n_c == 0])
             if start.size:
                 self._launch(self.k_copy, start.size, self.seed_verts, self.seed_hdr, self.verts, self.hdr,
                             self._buf(start.astype(np.int32)), np.int32(start.size))
