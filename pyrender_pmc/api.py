@@ -147,13 +147,12 @@ def render(scene, method: str = "pt", spp: int | None = None, time: float | None
 
 def _render_pmc(scene, time_budget, resolution, device, seed, max_segments, rr_start, progress, options):
     import time as _time
-    from dataclasses import fields
     from .integrators.pmc import PMCERE, PMCSettings
-    known = {f.name for f in fields(PMCSettings)}
-    bad = sorted(set(options) - known)
-    if bad:
-        raise PyrenderPMCError(f"unknown option(s) for method 'pmc-er-e': {', '.join(bad)} (known: {', '.join(sorted(known))})")
-    settings = PMCSettings(**options)
+    settings = PMCSettings.from_options(options)
+    if time_budget is not None:
+        time_budget = float(time_budget)
+        if not (time_budget > 0) or time_budget == float("inf"):
+            raise PyrenderPMCError(f"time must be a positive finite number of seconds, got {time_budget}")
     t_setup = _time.perf_counter()
     ctx = get_context(device)
     ds = DeviceScene(scene, ctx, resolution=resolution, max_segments=max_segments, rr_start=rr_start)
@@ -164,15 +163,23 @@ def _render_pmc(scene, time_budget, resolution, device, seed, max_segments, rr_s
     bar = cb = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=None, unit="step", desc="pmc-er-e")
+        if time_budget is not None:
+            bar = tqdm(total=round(time_budget, 1), unit="s", desc="pmc-er-e",
+                       bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}{postfix}]")
+        else:
+            bar = tqdm(total=None, unit="step", desc="pmc-er-e")
 
-        def cb(s, t, T):
-            bar.total = settings.S * T
-            bar.set_postfix_str(f"s={s + 1}/{settings.S} t={t + 1}/{T}, alpha={np.round(pmc.alpha, 2).tolist()}",
-                                refresh=False)
-            bar.update(1)
+        def cb(s, t, S, elapsed):
+            rate = pmc.stats["mutations_tried"] / max(elapsed, 1e-9)
+            bar.set_postfix_str(f"s={s + 1}{'/' + str(S) if S else ''} t={t}, {rate / 1e6:.2f} Mmut/s, "
+                                f"alpha={np.round(pmc.alpha, 2).tolist()}", refresh=False)
+            if time_budget is not None:
+                bar.n = min(round(elapsed, 1), bar.total)
+                bar.refresh()
+            else:
+                bar.update(1)
     t_start = _time.perf_counter()
-    deadline = t_start + float(time_budget) if time_budget is not None else None
+    deadline = t_start + time_budget if time_budget is not None else None
     try:
         interrupted = pmc.run(progress=cb, deadline=deadline)
     finally:
@@ -182,7 +189,7 @@ def _render_pmc(scene, time_budget, resolution, device, seed, max_segments, rr_s
     img = pmc.image()
     st = pmc.stats
     st.update({"method": "pmc-er-e", "device": ctx.info.label, "resolution": (ds.width, ds.height), "seed": seed,
-               "rays": pmc.rays(), "settings": {k: getattr(settings, k) for k in known}})
+               "rays": pmc.rays(), "settings": settings.as_dict()})
     st["seconds"].update({"scene_upload_and_bvh": t_upload, "bvh": ds.bvh_seconds, "kernel_build": t_build,
                           "render": seconds})
     st["mutations_per_second"] = st["mutations_tried"] / max(st["seconds"].get("mutation", 0.0), 1e-12)

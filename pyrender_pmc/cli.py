@@ -43,15 +43,8 @@ def cmd_render(a) -> int:
         if a.spp is not None:
             raise PyrenderPMCError("--spp is for --method pt; pmc-er-e's budget is --S/--T/--population (or --time)")
         spp = None
-        for k in ("population", "mutations", "eliminate", "S", "T", "spp_estimate", "n_uniform", "lens",
-                  "regeneration", "adapt_alpha"):
-            v = getattr(a, k)
-            if v is not None:
-                extra[k] = v
-        if a.radii is not None:
-            extra["radii"] = tuple(a.radii)
-        if a.perturbations is not None:
-            extra["perturbations"] = tuple(a.perturbations)
+        from .integrators.pmc.settings import cli_options
+        extra = cli_options(a)
     elif spp is None and a.time is None:
         spp = 64
     res = render(scene, method=a.method, spp=spp, time=a.time,
@@ -66,13 +59,25 @@ def cmd_render(a) -> int:
         what = (f"{st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
                 f"{st['rays_per_second'] / 1e6:.2f} Mrays/s")
     else:
-        what = (f"{st['mutations_tried']} mutations ({st['lens_accepted'] / max(st['lens_tried'], 1):.0%} of "
-                f"{st['lens_tried']} lens and {st['caustic_accepted'] / max(st['caustic_tried'], 1):.0%} of "
-                f"{st['caustic_tried']} caustics accepted), {st['seconds']['render']:.1f} s")
+        what = pmc_summary(st)
     msg = (f"{'interrupted: ' if res.interrupted else ''}wrote {exr} and {png}: {st['resolution'][0]}x"
            f"{st['resolution'][1]}, {what} on {st['device']}")
     print(msg)
     return 130 if res.interrupted else 0
+
+
+def pmc_summary(st) -> str:
+    """One line: every kind of mutation (each perturbation and the unmovable ones), the energy share of
+    unmovable paths, the iterations and the time."""
+    parts = []
+    for name, d in st.get("perturbations", {}).items():
+        if name == "not_perturbable":
+            parts.append(f"{d['tried']} not perturbable")
+        else:
+            parts.append(f"{d['tried']} {name} ({d['accepted'] / max(d['tried'], 1):.0%} accepted)")
+    return (f"{st['mutations_tried']} mutations = {' + '.join(parts)}; unmovable paths deposited "
+            f"{st.get('unmovable_energy_share', 0.0):.1%} of the energy; S = {st.get('S')}, "
+            f"{st['seconds']['render']:.1f} s")
 
 
 def cmd_devices(a) -> int:
@@ -124,19 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--device", default=None, help="OpenCL device: P:D, cpu, gpu or a name substring")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--method", default="pt", choices=["pt", "pmc-er-e"])
-    pm = r.add_argument_group("pmc-er-e options (docs/pmc.md)")
-    pm.add_argument("--population", type=int)
-    pm.add_argument("--mutations", type=int, help="K, mutations per member per inner step")
-    pm.add_argument("--radii", type=float, nargs="+", help="perturbation radii in pixels (default 5 10 50)")
-    pm.add_argument("--eliminate", type=float, help="q, fraction stopped per inner step (default 0.4)")
-    pm.add_argument("--S", type=int, help="outer iterations (pools)")
-    pm.add_argument("--T", type=int, help="inner steps per outer iteration (default: enough for the pool)")
-    pm.add_argument("--spp-estimate", type=int, dest="spp_estimate", help="pre-pass spp for the mean energy")
-    pm.add_argument("--n-uniform", type=int, dest="n_uniform", help="stratified seeds per pixel per pool")
-    pm.add_argument("--lens", choices=["veach"])
-    pm.add_argument("--regeneration", choices=["stratified"])
-    pm.add_argument("--perturbations", nargs="+", choices=["lens", "caustic"])
-    pm.add_argument("--adapt-alpha", dest="adapt_alpha", choices=["online", "pilot", "off"])
+    from .integrators.pmc.settings import add_cli_options
+    add_cli_options(r.add_argument_group("pmc-er-e options (docs/pmc.md; generated from PMCSettings)"))
     r.add_argument("--max-segments", type=int, default=None, help="maximum path length in segments (default: scene's, 32)")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

@@ -53,13 +53,14 @@ PATH_VERTEX = register("PathVertex", [
 
 PATH_HEADER = register("PathHeader", [
     ("f", f4), ("pixel_x", np.float32), ("pixel_y", np.float32), ("n_vertices", np.int32),
-    ("pool", np.int32), ("R", np.float32), ("energy", np.float32), ("pad0", np.int32), ("pad1", np.int32)])
+    ("pool", np.int32), ("R", np.float32), ("energy", np.float32), ("path_class", np.int32), ("pad1", np.int32)])
 
 
 MEMBER_STATE = register("MemberState", [
-    ("multiplier", np.float32), ("alive", np.int32), ("chains_left", np.int32), ("steps", np.int32),
-    ("chain_id_lo", np.uint32), ("chain_id_hi", np.uint32), ("deposited", np.float32), ("applicable", np.int32),
-    ("stats", f4)])
+    ("multiplier", np.float32), ("alive", np.int32), ("seed_index", np.int32), ("steps", np.int32),
+    ("chain_id_lo", np.uint32), ("chain_id_hi", np.uint32), ("deposited", np.float32), ("perturbation", np.int32),
+    ("path_class", np.int32), ("pad0", np.int32), ("pad1", np.int32), ("pad2", np.int32),
+    ("stats", f4), ("stats2", f4)])
 
 
 def _macro_body(text: str, name: str) -> str:

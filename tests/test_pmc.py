@@ -32,15 +32,15 @@ def test_energy_deposited_equals_energy_seeded(cbox):
     ds = DeviceScene(cbox, pp.get_context(), resolution=(32, 32))
     p = PMCERE(ds, PMCSettings(**SMALL), seed=77)
     p.run()
-    rec = np.array(p.seed_records)
-    assert len(rec) == p.stats["seeds_traced"]  # every traced seed finished and was accounted for
+    rec = p.seed_records()
+    assert len(rec) == p.stats["seeds_traced"] == p.stats["seeds_started"]  # every seed ran and finished
     diff = rec[:, 1] - rec[:, 0]
     z = diff.sum() / math.sqrt((diff ** 2).sum())
     assert abs(z) < 4.0, f"deposited - seeded = {diff.sum():.3f} (z = {z:.2f})"
     assert np.isclose(rec[:, 1].sum(), p.stats["energy_deposited"], rtol=1e-4)
-    # and the splat film holds exactly what was deposited (luminance)
-    img = p.image() * (p.pools_done * p.set.n_uniform)
-    assert np.isclose(lum(img).sum(), rec[:, 1].sum(), rtol=2e-3)
+    # and the splat film holds exactly what was deposited (luminance) plus the path-traced split classes
+    img = p.image() * (p.iterations * p.set.n_uniform)
+    assert np.isclose(lum(img).sum(), rec[:, 1].sum() + p.stats["energy_split"], rtol=2e-3)
 
 
 def block_statistic(imgs, ref, block=4):

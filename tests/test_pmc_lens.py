@@ -1,4 +1,4 @@
-"""Veach's lens perturbation (kernels/pmc/path.h): three checks that fail when its transition density is wrong.
+"""Veach's lens and caustics perturbations (kernels/pmc/perturb_lens_veach.h, perturb_caustic_veach.h): three checks that fail when its transition density is wrong.
 
 (a) >= 10^6 proposals from one fixed path, histogrammed over the pixel offset, match the density T the
     code reports (χ²);
@@ -16,7 +16,7 @@ from scipy import stats
 
 import pyrender_pmc as pp
 from pyrender_pmc import layout
-from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
+from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings, Population
 from pyrender_pmc.program import get_program
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
@@ -26,17 +26,15 @@ DEFINES = {"MAX_PATH_VERTICES": MAXV}
 
 
 def seed_paths(ds, n=8192, seed=3):
-    """n seed paths of the scene (the PMC seed kernel), as (vertices (n, MAXV), headers (n,))."""
-    p = PMCERE(ds, PMCSettings(population=n, mutations=1), seed=seed)
+    """n seed paths of the scene (the PMC seed kernel, nothing split off), as (vertices (n, MAXV), headers (n,))."""
+    pop = Population(ds, n, seed, 1)
     W, H = ds.width, ds.height
     rng = np.random.default_rng(seed)
     pos = np.stack([rng.uniform(0, W, n), rng.uniform(0, H, n)], -1).astype(np.float32)
-    p._launch(p.k_seed, n, *p.scene_args, np.uint32(seed), np.uint64(0), p._buf(pos),
-              p._buf(np.arange(n, dtype=np.int32)), np.int32(n), p.seed_verts, p.seed_hdr, p.ray_buf)
+    pop.record(pos, np.arange(n, dtype=np.uint64), np.ones(n, np.float32), 0, 0, np.arange(n, dtype=np.int32))
     v = np.empty(n * ds_maxv(ds), layout.PATH_VERTEX)
-    h = np.empty(n, layout.PATH_HEADER)
-    cl.enqueue_copy(ds.ctx.queue, v, p.seed_verts)
-    cl.enqueue_copy(ds.ctx.queue, h, p.seed_hdr)
+    cl.enqueue_copy(ds.ctx.queue, v, pop.verts)
+    h = pop.headers()
     return v.reshape(n, ds_maxv(ds)), h
 
 
@@ -246,22 +244,20 @@ def run_chains(ctx, ds, v, u, settings, seed, defines=None, launches=4):
     returns the final raster points and the PMCERE (its statistics)."""
     P, n = v.shape
     p = PMCERE(ds, settings, seed=seed, defines=defines)
-    full = np.zeros((P, p.maxv), layout.PATH_VERTEX)
-    full[:, :n] = v
-    cl.enqueue_copy(ctx.queue, p.verts, full)
     h = np.zeros(P, layout.PATH_HEADER)
     h["pixel_x"], h["pixel_y"] = u[:, 0], u[:, 1]
     h["n_vertices"] = n
     h["R"] = 1
-    cl.enqueue_copy(ctx.queue, p.hdr, h)
+    p.population.load_paths(v, h)
     p.members["alive"] = 1
     p.members["multiplier"] = 1
     p.members["chain_id_lo"] = np.arange(P)
     p.e_d = 0.0
-    p._write_alpha()
+    p.write_alpha()
     for _ in range(launches):
         p.mutate()
-    cl.enqueue_copy(ctx.queue, h, p.hdr)
+    p.finish_stats()
+    h = p.population.headers()
     return np.stack([h["pixel_x"], h["pixel_y"]], -1), p
 
 

@@ -114,29 +114,34 @@ typedef struct {
 /* Per-path header. Vertices of path i are vertices[i * MAX_PATH_VERTICES + j],
  * j = 0 is the camera vertex, written eye-first. */
 typedef struct {
-    float4 f;          /* contribution f / p of the whole path (rgb), w = luminance */
+    float4 f;          /* seed: rgb energy f/p of the kept candidate, w = its luminance W; after
+                          mutations: (colour of the current path, its target value) */
     float  pixel_x;    /* raster position of the camera ray */
     float  pixel_y;
-    int    n_vertices; /* camera vertex included */
-    int    pool;       /* which regeneration pool produced it (0 = stratified pixel pool) */
+    int    n_vertices; /* camera vertex included; 0 = no path */
+    int    pool;       /* which regeneration pool produced it (POOL_* in pmc/constants.h) */
     float  R;          /* regeneration weight R carried into every deposit */
-    float  energy;     /* remaining energy of a population member */
-    int    pad0, pad1;
+    float  energy;     /* luminance energy W of the seed the path comes from */
+    int    path_class; /* PATH_CLASS_* of the path's S/D signature (pmc/constants.h) */
+    int    pad1;
 } PathHeader;
 
-/* Population member of PMC-ER-E (one per population slot). Its current path is vertices
- * [slot * MAX_PATH_VERTICES ...] with header headers[slot]; the seed path it restarts further chains
- * from is kept in the seed buffers at the same slot. */
+/* Population member of PMC-ER-E (one per population slot): one running chain. Its current path is
+ * vertices [slot * MAX_PATH_VERTICES ...] with header headers[slot]. Every chain of a seed starts
+ * from the seed path itself (the driver re-traces it into the slot), so no seed copy is kept. */
 typedef struct {
     float  multiplier;    /* quantum multiplier from Russian-roulette elimination (1 at a chain start) */
     int    alive;         /* 1 while the slot holds a running chain */
-    int    chains_left;   /* chains still to run from the seed path after the current one */
-    int    steps;         /* mutations made in the current chain */
-    uint   chain_id_lo;   /* unique id of the current chain (random-number key) */
+    int    seed_index;    /* the driver's index of the seed this chain belongs to (-1: none) */
+    int    steps;         /* mutations made by the current chain */
+    uint   chain_id_lo;   /* unique id of the chain (random-number key) */
     uint   chain_id_hi;
-    float  deposited;     /* energy this member has deposited (luminance), for conservation checks */
-    int    applicable;    /* 1 when the current path has a suitable form for the lens perturbation */
-    float4 stats;         /* this inner step: tried, accepted, energy moved off the pixel, unused */
+    float  deposited;     /* energy this chain has deposited (luminance), for conservation checks */
+    int    perturbation;  /* PERTURB_* the current path's form selects (0: no perturbation can move it) */
+    int    path_class;    /* PATH_CLASS_* of the path */
+    int    pad0, pad1, pad2;
+    float4 stats;         /* this inner step: tried, accepted (sum of a), energy moved off the pixel, valid proposals */
+    float4 stats2;        /* this inner step: sum of a x image-plane displacement (pixels), unused x3 */
 } MemberState;
 
 /* ---- layout self-test field list -------------------------------------- */
@@ -156,10 +161,10 @@ typedef struct {
     X(PathVertex, p) X(PathVertex, ng) X(PathVertex, ns) X(PathVertex, u) X(PathVertex, v) \
     X(PathVertex, prim) X(PathVertex, material) X(PathVertex, flags) X(PathVertex, light) \
     X(PathHeader, f) X(PathHeader, pixel_x) X(PathHeader, pixel_y) X(PathHeader, n_vertices) \
-    X(PathHeader, pool) X(PathHeader, R) X(PathHeader, energy) \
-    X(MemberState, multiplier) X(MemberState, alive) X(MemberState, chains_left) X(MemberState, steps) \
+    X(PathHeader, pool) X(PathHeader, R) X(PathHeader, energy) X(PathHeader, path_class) \
+    X(MemberState, multiplier) X(MemberState, alive) X(MemberState, seed_index) X(MemberState, steps) \
     X(MemberState, chain_id_lo) X(MemberState, chain_id_hi) X(MemberState, deposited) \
-    X(MemberState, applicable) X(MemberState, stats) \
+    X(MemberState, perturbation) X(MemberState, path_class) X(MemberState, stats) X(MemberState, stats2) \
     BVH_LAYOUT_FIELDS(X)
 
 #define LAYOUT_STRUCTS(X) X(Material) X(TextureInfo) X(EmissiveTri) X(Camera) X(SceneInfo) X(PathVertex) X(PathHeader) X(MemberState) \

@@ -9,20 +9,43 @@
  * weighted reservoir sampling with P(k) = lum(e_k) / W, W = sum_k lum(e_k), and carries energy
  * e_k / P(k) (rgb; its luminance is W): E[e_k / P(k) · [x = x_k]] = e_k summed over k, so the kept
  * path with its energy is an unbiased weighted sample of the same integrand.
+ *
+ * Split by path class: candidates whose class (pmc/constants.h, from the S/D signature) is in the
+ * recorder's split_mask are not offered to the reservoir; their energies are summed in split_e, to
+ * be deposited as a path-tracing estimate. The reservoir then samples the remaining classes only.
+ * Without `verts` the same choice is made (same random numbers) without storing the path: the PMC
+ * driver traces a pool once for the energies and re-traces the seeds that get chains.
  */
 #ifndef PYRENDER_PMC_CAMERA_PATH_H
 #define PYRENDER_PMC_CAMERA_PATH_H
 
 #include "scene.h"
 
+#include "pmc/constants.h"
+
+/* The class of a complete path from its signature: `interior` non-specular vertices among x1..x_{n-2},
+ * whether x1 and x2 are specular (x2 only meaningful when it is interior). See pmc/constants.h. */
+inline int path_class_of(int interior_nonspec, int n_interior, int v1_spec, int v2_spec) {
+    if (interior_nonspec == 0) return PATH_CLASS_EMITTER;
+    if (v1_spec) return PATH_CLASS_GLASS;
+    if (n_interior == 1) return PATH_CLASS_DIRECT;
+    return v2_spec ? PATH_CLASS_CAUSTIC : PATH_CLASS_DIFFUSE;
+}
+
 typedef struct {
-    __global PathVertex *verts;  /* MAX_PATH_VERTICES slots of this path */
+    __global PathVertex *verts;  /* MAX_PATH_VERTICES slots of this path, or 0: choose without storing */
+    int split_mask;              /* PATH_CLASS_* bits estimated by path tracing: never candidates */
     float W;                     /* running sum of candidate luminance */
     float3 chosen_e;             /* energy of the kept candidate (rgb, before the 1/P(k) scaling) */
     int chosen_n;                /* its vertex count, camera vertex included */
     int chosen_nee;              /* 1: it ends with the NEE light vertex in light_vtx */
+    int chosen_class;            /* PATH_CLASS_* of the kept candidate */
+    float3 split_e;              /* summed energy of the candidates of the split classes */
     PathVertex light_vtx;
     Rng rng;                     /* reservoir decisions */
+    /* signature of the path so far */
+    int nonspec;                 /* non-specular vertices among x1 .. x_seg */
+    int v1_spec, v2_spec;
 } PathRecorder;
 
 inline void recorder_begin(PathRecorder *rec, const __global Camera *cam, float3 d) {
@@ -32,26 +55,47 @@ inline void recorder_begin(PathRecorder *rec, const __global Camera *cam, float3
     v.ns = (float4)(d, 0.0f);   /* the camera vertex's ns holds the unit direction of the camera ray */
     v.u = 0.0f; v.v = 0.0f; v.prim = -1; v.material = -1; v.flags = VTX_CAMERA; v.light = -1;
     v.pad0 = 0; v.pad1 = 0;
-    rec->verts[0] = v;
+    if (rec->verts) rec->verts[0] = v;
     rec->W = 0.0f;
     rec->chosen_e = (float3)(0.0f);
     rec->chosen_n = 0;
     rec->chosen_nee = 0;
+    rec->chosen_class = 0;
+    rec->split_e = (float3)(0.0f);
+    rec->nonspec = 0;
+    rec->v1_spec = 0;
+    rec->v2_spec = 0;
 }
 
+/* vertex seg of the camera path (wo toward the eye side); updates the signature */
 inline void recorder_vertex(PathRecorder *rec, const SceneData *s, int seg, const SurfaceHit *h, float3 wo) {
-    rec->verts[seg] = make_vertex(s, h, wo);
+    if (rec->verts) rec->verts[seg] = make_vertex(s, h, wo);
 }
 
+inline void recorder_interior(PathRecorder *rec, const SceneData *s, int seg, const SurfaceHit *h) {
+    int spec = (s->materials[h->material].flags & MAT_FLAG_SPECULAR) != 0;
+    if (seg == 1) rec->v1_spec = spec;
+    if (seg == 2) rec->v2_spec = spec;
+    if (!spec) rec->nonspec += 1;
+}
+
+/* a complete path of n_vertices (its light end is vertex n_vertices - 1; the interior is
+ * x1 .. x_{n-2}, whose signature the recorder holds when this is called) */
 inline void recorder_candidate(PathRecorder *rec, float3 e, int n_vertices, int nee, const LightSample *ls) {
     float l = luminance(e);
     if (!(l > 0.0f) || !isfinite(l)) return;
+    int cls = path_class_of(rec->nonspec, n_vertices - 2, rec->v1_spec, rec->v2_spec);
+    if (cls & rec->split_mask) {   /* estimated by path tracing, never redistributed */
+        rec->split_e += e;
+        return;
+    }
     rec->W += l;
     float u = rng_next4(&rec->rng).x;
     if (u * rec->W < l) {  /* keep with probability l / W (reservoir sampling) */
         rec->chosen_e = e;
         rec->chosen_n = n_vertices;
         rec->chosen_nee = nee;
+        rec->chosen_class = cls;
         if (nee) {
             PathVertex v;
             v.p = (float4)(ls->p, 1.0f);
@@ -91,7 +135,7 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
         *rays += 1;
         if (!scene_intersect(s, o, d, FLT_BIG, &h)) break;
         float3 wo = -d;
-        if (rec) recorder_vertex(rec, s, seg, &h, wo);
+        if (rec) recorder_vertex(rec, s, seg, &h, wo);  /* the emission candidate's interior is x1 .. x_{seg-1} */
         /* emission (one-sided) */
         if (h.light >= 0) {
             float3 Le = light_emitted(s, h.light, wo);
@@ -109,6 +153,7 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
             }
         }
         if (seg == s->max_segments) break;
+        if (rec) recorder_interior(rec, s, seg, &h);   /* from here on x_seg is interior */
         Material mat = surface_material(s, h.material, h.prim, h.u, h.v);
         const Material *m = &mat;
         if (m->type == MAT_NULL_BSDF) break;
@@ -146,7 +191,7 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
         if (!bsdf_sample(m, wo, h.ns, h.ng, (float3)(u0.w, u1.x, u1.y), TRANSPORT_RADIANCE, &bs)) break;
         if (!(max3(bs.weight) > 0.0f) || !all_finite3(bs.weight)) break;
         beta *= bs.weight;
-        if (rec && bs.delta && bs.lobe == BSDF_LOBE_REFRACT) rec->verts[seg].flags |= VTX_REFRACT;
+        if (rec && rec->verts && bs.delta && bs.lobe == BSDF_LOBE_REFRACT) rec->verts[seg].flags |= VTX_REFRACT;
         if (bs.lobe == BSDF_LOBE_REFRACT) {
             float eta = m->ior;
             eta_scale *= (dot(wo, h.ng) > 0.0f) ? eta * eta : 1.0f / (eta * eta);

@@ -1,66 +1,75 @@
-/* PMC-ER-E seeds: camera paths traced through given raster positions (the regeneration pools).
+/* PMC-ER-E seeds: camera paths traced through given raster positions (the pixel pools).
  *
- * pmc_seed: records one complete path per position into the given slots (camera_path.h explains the
- *   candidate choice): header f = e_k / P(k) (rgb energy), energy = lum(f) = W.
- * pmc_seed_deposit: the same paths' full path-tracing estimates splatted at their own pixels (used
- *   for pool positions left when the render ends: each was owed its expected energy; see docs/pmc.md).
+ * pmc_seed, mode SEED_MODE_ENERGY: one camera path per position (camera_path.h explains the choice of
+ *   one candidate); reports the kept candidate's energy f = e_k / P(k) (rgb, w = W = lum) and class,
+ *   splats the split classes' energy x R at the position (their path-tracing estimate), and adds the
+ *   full estimate to the tracking image (per pixel: sum rgb + count, and sum lum, sum lum^2).
+ * pmc_seed, mode SEED_MODE_RECORD: the same paths (same ids, hence the same random numbers and the same
+ *   choice) re-traced and stored into the given population slots, with their headers.
+ * The driver traces a whole pool in ENERGY mode, decides every chain count from the energies, and
+ * records a seed into a slot whenever one of its chains starts (docs/pmc.md).
  */
 #include "integrators/camera_path.h"
 #include "film.h"
-#include "pmc/path.h"
+#include "pmc/constants.h"
 
-__kernel void pmc_seed(SCENE_PARAMS, uint seed, ulong id_offset, const __global float2 *positions,
-                       const __global int *slots, int n, __global PathVertex *verts, __global PathHeader *hdr,
-                       __global uint *ray_count) {
+__kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int pool,
+                       const __global ulong *ids, const __global float2 *positions, const __global float *R,
+                       const __global int *slots, int n,
+                       __global float4 *energy_out, __global float4 *split_out, __global int *class_out,
+                       __global float4 *splat, __global float4 *track,
+                       __global PathVertex *verts, __global PathHeader *hdr, __global uint *ray_acc) {
     SceneData s = scene_bind(SCENE_ARGS);
     int i = get_global_id(0);
     if (i >= n) return;
-    int slot = slots[i];
     float2 pos = positions[i];
-    ulong path_id = id_offset + (ulong)i;
+    ulong path_id = ids[i];
     PathRecorder rec;
-    rec.verts = verts + (size_t)slot * MAX_PATH_VERTICES;
+    rec.verts = 0;
+    if (mode == SEED_MODE_RECORD) rec.verts = verts + (size_t)slots[i] * MAX_PATH_VERTICES;
+    rec.split_mask = split_mask;
     rec.rng = rng_init(seed, RNG_PURPOSE_SEED, path_id, 0u);
     uint rays = 0;
-    trace_camera_path(&s, pos.x, pos.y, seed, path_id, &rays, &rec);
-    PathHeader h;
-    h.pixel_x = pos.x; h.pixel_y = pos.y;
-    h.pool = 0; h.R = 1.0f; h.pad0 = 0; h.pad1 = 0;
-    if (rec.chosen_n > 0 && rec.W > 0.0f && isfinite(rec.W)) {
-        if (rec.chosen_nee) rec.verts[rec.chosen_n - 1] = rec.light_vtx;
-        float3 f = rec.chosen_e * (rec.W / luminance(rec.chosen_e));
-        h.f = (float4)(f, rec.W);
-        h.energy = rec.W;
-        h.n_vertices = rec.chosen_n;
+    float3 L = trace_camera_path(&s, pos.x, pos.y, seed, path_id, &rays, &rec);
+    int ok = rec.chosen_n > 0 && rec.W > 0.0f && isfinite(rec.W);
+    float3 f = ok ? rec.chosen_e * (rec.W / luminance(rec.chosen_e)) : (float3)(0.0f);
+    if (mode == SEED_MODE_ENERGY) {
+        energy_out[i] = (float4)(f, ok ? rec.W : 0.0f);
+        split_out[i] = (float4)(rec.split_e, luminance(rec.split_e));
+        class_out[i] = ok ? rec.chosen_class : 0;
+        float r = R[i];
+        if (all_finite3(rec.split_e) && max3(rec.split_e) > 0.0f)
+            splat_add(splat, camera->width, camera->height, pos.x, pos.y, rec.split_e * r);
+        if (all_finite3(L)) {
+            int ix = (int)floor(pos.x), iy = (int)floor(pos.y);
+            if (ix >= 0 && iy >= 0 && ix < camera->width && iy < camera->height) {
+                volatile __global float *t = (volatile __global float *)&track[2 * (iy * camera->width + ix)];
+                float l = luminance(L);
+                atomic_add_float(t + 0, L.x);
+                atomic_add_float(t + 1, L.y);
+                atomic_add_float(t + 2, L.z);
+                atomic_add_float(t + 3, 1.0f);
+                atomic_add_float(t + 4, l);
+                atomic_add_float(t + 5, l * l);
+            }
+        }
     } else {
-        h.f = (float4)(0.0f);
-        h.energy = 0.0f;
-        h.n_vertices = 0;
+        PathHeader h;
+        h.pixel_x = pos.x; h.pixel_y = pos.y;
+        h.pool = pool; h.R = R[i]; h.pad1 = 0;
+        if (ok) {
+            if (rec.chosen_nee) rec.verts[rec.chosen_n - 1] = rec.light_vtx;
+            h.f = (float4)(f, rec.W);
+            h.energy = rec.W;
+            h.n_vertices = rec.chosen_n;
+            h.path_class = rec.chosen_class;
+        } else {
+            h.f = (float4)(0.0f);
+            h.energy = 0.0f;
+            h.n_vertices = 0;
+            h.path_class = 0;
+        }
+        hdr[slots[i]] = h;
     }
-    hdr[slot] = h;
-    ray_count[slot] += rays;
-}
-
-__kernel void pmc_seed_deposit(SCENE_PARAMS, uint seed, ulong id_offset, const __global float2 *positions,
-                               int n, float scale, __global float4 *splat) {
-    SceneData s = scene_bind(SCENE_ARGS);
-    int i = get_global_id(0);
-    if (i >= n) return;
-    float2 pos = positions[i];
-    uint rays = 0;
-    float3 L = trace_camera_path(&s, pos.x, pos.y, seed, id_offset + (ulong)i, &rays, 0);
-    if (all_finite3(L)) splat_add(splat, camera->width, camera->height, pos.x, pos.y, L * scale);
-}
-
-/* copy whole paths (vertices and header) src[slot] -> dst[slot] for the listed slots */
-__kernel void pmc_copy_paths(const __global PathVertex *src_v, const __global PathHeader *src_h,
-                             __global PathVertex *dst_v, __global PathHeader *dst_h,
-                             const __global int *slots, int n) {
-    int i = get_global_id(0);
-    if (i >= n) return;
-    int slot = slots[i];
-    PathHeader h = src_h[slot];
-    dst_h[slot] = h;
-    size_t base = (size_t)slot * MAX_PATH_VERTICES;
-    for (int j = 0; j < h.n_vertices; ++j) dst_v[base + j] = src_v[base + j];
+    atomic_add(&ray_acc[i & 63], rays);
 }

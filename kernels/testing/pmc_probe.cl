@@ -1,6 +1,6 @@
 /* Test-only probes of the lens perturbation (pmc/path.h) on a path stored in slot 0. */
 #include "scene.h"
-#include "pmc/path.h"
+#include "pmc/perturbations.h"
 
 /* n proposals from path x: out[i] = (dx, dy, T reported for that offset, accepted-ratio f_y/f_x or -1 if impossible) */
 __kernel void probe_lens_proposals(SCENE_PARAMS, uint seed, const __global PathVertex *x, float px, float py, int n_v,

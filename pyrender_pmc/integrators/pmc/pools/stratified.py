@@ -1,0 +1,58 @@
+"""The stratified pixel pool (PMC-ER-E's regeneration, the paper's "pixel positions from stratification"):
+N_uniform jittered positions per pixel per outer iteration, each seed with R = 1."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import constants as K
+from .base import Pool, pixel_seed_batch
+
+
+def stratified_positions(rng, width: int, height: int, counts) -> np.ndarray:
+    """counts[i] positions jittered inside pixel i (row-major), stratified on a g x g grid when counts[i]
+    is a square g^2, else uniform; returned pixel by pixel (callers permute)."""
+    counts = np.asarray(counts, np.int64).ravel()
+    out = []
+    pix = np.arange(counts.size)
+    for n in np.unique(counts):
+        if n <= 0:
+            continue
+        sel = pix[counts == n]
+        ys, xs = np.divmod(sel, width)
+        g = int(round(math.sqrt(n)))
+        if g * g == n:
+            sy, sx = np.divmod(np.arange(n), g)
+            jx = (sx[None, :] + rng.random((sel.size, n))) / g
+            jy = (sy[None, :] + rng.random((sel.size, n))) / g
+        else:
+            jx = rng.random((sel.size, n))
+            jy = rng.random((sel.size, n))
+        out.append(np.stack([xs[:, None] + jx, ys[:, None] + jy], axis=-1).reshape(-1, 2))
+    if not out:
+        return np.zeros((0, 2), np.float32)
+    pos = np.concatenate(out).astype(np.float32)
+    # float32 rounding must not push a position onto the next pixel
+    pos[:, 0] = np.minimum(pos[:, 0], np.nextafter(np.floor(pos[:, 0]) + 1, 0, dtype=np.float32))
+    pos[:, 1] = np.minimum(pos[:, 1], np.nextafter(np.floor(pos[:, 1]) + 1, 0, dtype=np.float32))
+    return pos
+
+
+class StratifiedPixelPool(Pool):
+    name = "stratified"
+    pool_id = K.POOL_PIXEL
+
+    def __init__(self, n_uniform: int):
+        self.n_uniform = int(n_uniform)
+        self.drawn = 0
+
+    def draw(self, s, driver):
+        W, H = driver.width, driver.height
+        pos = stratified_positions(driver.rng, W, H, np.full(W * H, self.n_uniform))
+        self.drawn += pos.shape[0]
+        return pixel_seed_batch(driver, self.pool_id, pos, np.ones(pos.shape[0], np.float32),
+                                info={"pool": self.name})
+
+    def stats(self):
+        return {"positions": self.drawn}

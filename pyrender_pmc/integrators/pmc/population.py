@@ -1,0 +1,199 @@
+"""The population on the device: its buffers and every kernel launch of PMC-ER-E.
+
+Python never touches a path: it passes positions, ids and slot lists, and reads back per-member
+bookkeeping (``MemberState``, 80 B each) and small per-launch outputs. Launch sizes are rounded up to a
+fixed work-group size: PoCL compiles a kernel once per launch geometry, so varying global sizes with an
+automatic local size recompile (~0.3 s) every time; every kernel returns early for ids >= n.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ... import layout
+from ...program import get_program
+from . import constants as K
+
+LOCAL = 64
+SEED_CHUNK = 1 << 16  # positions per seed launch (bounds the per-launch output buffers)
+
+
+class Population:
+    def __init__(self, dscene, size: int, seed: int, n_comp: int, defines=None):
+        import pyopencl as cl
+        self.cl = cl
+        self.ds = dscene
+        self.ctx = dscene.ctx
+        self.queue = dscene.ctx.queue
+        self.P = int(size)
+        self.seed = np.uint32(seed)
+        self.maxv = int(dscene.info["max_segments"][0]) + 1
+        self.defines = {"MAX_PATH_VERTICES": self.maxv, **(defines or {})}
+        self.prg_seed = get_program(self.ctx, "pmc/seed.cl", self.defines)
+        self.prg_mut = get_program(self.ctx, "pmc/mutate.cl", self.defines)
+        self.k_seed = self.prg_seed.kernel("pmc_seed")
+        self.k_mut = self.prg_mut.kernel("pmc_mutate")
+        W, H = dscene.width, dscene.height
+        self.width, self.height, self.n_pixels = W, H, W * H
+        mf = cl.mem_flags
+        C = self.ctx.context
+        P = self.P
+        vsize = P * self.maxv * layout.PATH_VERTEX.itemsize
+        self.verts = cl.Buffer(C, mf.READ_WRITE, vsize)
+        self.prop = cl.Buffer(C, mf.READ_WRITE, vsize)
+        self.hdr = cl.Buffer(C, mf.READ_WRITE, P * layout.PATH_HEADER.itemsize)
+        self.members = np.zeros(P, layout.MEMBER_STATE)
+        self.members["seed_index"] = -1
+        self.members_buf = cl.Buffer(C, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=self.members)
+        self.n_comp = int(n_comp)
+        self.comp_stats = np.zeros((P, self.n_comp, 4), np.float32)
+        self.comp_buf = cl.Buffer(C, mf.READ_WRITE, self.comp_stats.nbytes)
+        self.splat = self._zeros(self.n_pixels * 16)
+        self.scratch_splat = self._zeros(self.n_pixels * 16)
+        self.track = self._zeros(self.n_pixels * 32)
+        self.ray_buf = self._zeros(P * 4)
+        self.ray_acc = self._zeros(64 * 4)
+        self.seed_rays = 0
+        n = SEED_CHUNK
+        self.e_out = cl.Buffer(C, mf.READ_WRITE, n * 16)
+        self.s_out = cl.Buffer(C, mf.READ_WRITE, n * 16)
+        self.c_out = cl.Buffer(C, mf.READ_WRITE, n * 4)
+        self.scene_args = dscene.args()
+        self._live = []
+
+    # -- plumbing -------------------------------------------------------------------------------
+    def _zeros(self, nbytes):
+        b = self.cl.Buffer(self.ctx.context, self.cl.mem_flags.READ_WRITE, int(nbytes))
+        self.cl.enqueue_fill_buffer(self.queue, b, np.uint32(0), 0, int(nbytes))
+        return b
+
+    def launch(self, kernel, n, *args):
+        g = ((int(n) + LOCAL - 1) // LOCAL) * LOCAL
+        kernel(self.queue, (max(g, LOCAL),), (LOCAL,), *args)
+
+    def buf(self, a):
+        """A temporary read-only device copy of a small host array, kept alive until sync(): PoCL frees
+        a released buffer at once even while an enqueued kernel still reads it."""
+        cl = self.cl
+        a = np.ascontiguousarray(a)
+        if a.nbytes == 0:
+            a = np.zeros(1, a.dtype)
+        b = cl.Buffer(self.ctx.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=a)
+        self._live.append(b)
+        return b
+
+    def sync(self):
+        self.queue.finish()
+        self._live.clear()
+
+    def push_members(self):
+        self.cl.enqueue_copy(self.queue, self.members_buf, self.members)
+
+    def pull_members(self):
+        self.cl.enqueue_copy(self.queue, self.members, self.members_buf)
+
+    def _collect_seed_rays(self):
+        acc = np.empty(64, np.uint32)
+        self.cl.enqueue_copy(self.queue, acc, self.ray_acc)
+        self.seed_rays += int(acc.astype(np.uint64).sum())
+        self.cl.enqueue_fill_buffer(self.queue, self.ray_acc, np.uint32(0), 0, 64 * 4)
+
+    # -- seeds ----------------------------------------------------------------------------------
+    def trace_energies(self, positions, ids, R, pool: int, split_mask: int, into_image: bool = True,
+                       seed=None):
+        """SEED_MODE_ENERGY over positions (N, 2) with path ids (N,) uint64: returns rgb energies f (N, 3),
+        W (N,), split-class energies (N, 4: rgb, lum) and the kept candidates' classes (N,). The split
+        classes' energies x R are splatted into the image (or into a scratch film: the pre-pass), and
+        every path's full estimate is added to the tracking image."""
+        cl = self.cl
+        N = positions.shape[0]
+        f = np.zeros((N, 4), np.float32)
+        sp = np.zeros((N, 4), np.float32)
+        cls = np.zeros(N, np.int32)
+        splat = self.splat if into_image else self.scratch_splat
+        key = self.seed if seed is None else np.uint32(seed)
+        for a in range(0, N, SEED_CHUNK):
+            b = min(N, a + SEED_CHUNK)
+            n = b - a
+            self.launch(self.k_seed, n, *self.scene_args, key, np.int32(K.SEED_MODE_ENERGY), np.int32(split_mask),
+                        np.int32(pool), self.buf(ids[a:b].astype(np.uint64)),
+                        self.buf(positions[a:b].astype(np.float32)), self.buf(np.asarray(R[a:b], np.float32)),
+                        self.buf(np.zeros(1, np.int32)), np.int32(n), self.e_out, self.s_out, self.c_out,
+                        splat, self.track, self.verts, self.hdr, self.ray_acc)
+            cl.enqueue_copy(self.queue, f[a:b], self.e_out)
+            cl.enqueue_copy(self.queue, sp[a:b], self.s_out)
+            cl.enqueue_copy(self.queue, cls[a:b], self.c_out)
+            self.sync()
+        self._collect_seed_rays()
+        return f[:, :3].astype(np.float64), f[:, 3].astype(np.float64), sp.astype(np.float64), cls
+
+    def record(self, positions, ids, R, pool: int, split_mask: int, slots):
+        """SEED_MODE_RECORD: re-trace the given seeds (same ids: the same paths) into population slots."""
+        n = len(slots)
+        if n == 0:
+            return
+        self.launch(self.k_seed, n, *self.scene_args, self.seed, np.int32(K.SEED_MODE_RECORD), np.int32(split_mask),
+                    np.int32(pool), self.buf(np.asarray(ids, np.uint64)), self.buf(np.asarray(positions, np.float32)),
+                    self.buf(np.asarray(R, np.float32)), self.buf(np.asarray(slots, np.int32)), np.int32(n),
+                    self.e_out, self.s_out, self.c_out, self.scratch_splat, self.track, self.verts, self.hdr,
+                    self.ray_acc)
+        self.sync()
+        self._collect_seed_rays()
+
+    def headers(self):
+        h = np.empty(self.P, layout.PATH_HEADER)
+        self.cl.enqueue_copy(self.queue, h, self.hdr)
+        return h
+
+    def load_paths(self, verts, headers, slots=None):
+        """Put stored paths (vertices (n, nv), headers (n,)) into slots (default 0..n-1) — for tests and
+        for seeds produced by other kernels."""
+        n, nv = verts.shape
+        slots = np.arange(n) if slots is None else np.asarray(slots)
+        full = np.zeros((self.P, self.maxv), layout.PATH_VERTEX)
+        cur = np.empty(self.P * self.maxv, layout.PATH_VERTEX)
+        self.cl.enqueue_copy(self.queue, cur, self.verts)
+        full[:] = cur.reshape(self.P, self.maxv)
+        full[slots, :nv] = verts
+        h = self.headers()
+        h[slots] = headers
+        self.cl.enqueue_copy(self.queue, self.verts, full)
+        self.cl.enqueue_copy(self.queue, self.hdr, h)
+        self.sync()
+
+    # -- mutation -------------------------------------------------------------------------------
+    def mutate(self, K_mut: int, e_d: float, radii_buf, alpha_buf, enabled: int):
+        """One inner step: K mutations of every alive member. Returns the per-component statistics
+        summed over members, (n_comp, 4): tried, sum a, energy moved off the pixel, unused."""
+        cl = self.cl
+        self.members["stats"] = 0
+        self.members["stats2"] = 0
+        self.push_members()
+        cl.enqueue_fill_buffer(self.queue, self.comp_buf, np.float32(0), 0, self.comp_stats.nbytes)
+        self.launch(self.k_mut, self.P, *self.scene_args, self.seed, np.int32(K_mut), np.float32(e_d), radii_buf,
+                    alpha_buf, np.int32(self.n_comp), np.int32(enabled), self.verts, self.hdr, self.members_buf,
+                    self.prop, self.comp_buf, self.splat, self.ray_buf, np.int32(self.P))
+        self.pull_members()
+        cl.enqueue_copy(self.queue, self.comp_stats, self.comp_buf)
+        self.sync()
+        return self.comp_stats[self.members["alive"] == 1].sum(axis=0)
+
+    # -- read-back ------------------------------------------------------------------------------
+    def splat_image(self) -> np.ndarray:
+        out = np.empty((self.n_pixels, 4), np.float32)
+        self.cl.enqueue_copy(self.queue, out, self.splat)
+        self.queue.finish()
+        return out[:, :3].reshape(self.height, self.width, 3).astype(np.float64)
+
+    def tracking(self):
+        """The tracking image: per pixel (sum rgb, count) and (sum lum, sum lum^2) of every traced eye path."""
+        out = np.empty((self.n_pixels, 8), np.float32)
+        self.cl.enqueue_copy(self.queue, out, self.track)
+        self.queue.finish()
+        t = out.reshape(self.height, self.width, 8).astype(np.float64)
+        return {"sum": t[..., 0:3], "count": t[..., 3], "sum_lum": t[..., 4], "sum_lum2": t[..., 5]}
+
+    def rays(self) -> int:
+        r = np.empty(self.P, np.uint32)
+        self.cl.enqueue_copy(self.queue, r, self.ray_buf)
+        self.queue.finish()
+        return int(r.astype(np.uint64).sum()) + self.seed_rays

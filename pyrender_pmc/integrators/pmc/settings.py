@@ -1,0 +1,231 @@
+"""Every option of ``method="pmc-er-e"``, in one dataclass.
+
+The API (``pyrender_pmc.render(..., **options)``), the CLI (``pyrender-pmc render --method pmc-er-e``)
+and docs/pmc.md's option table are generated from / checked against the fields below: each field's
+``metadata`` holds its help text and, for the CLI, its flag and type. ``validate()`` is the single place
+where a value is checked; a bad value raises :class:`PyrenderPMCError` naming the option.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import MISSING, dataclass, field, fields
+
+from ...errors import PyrenderPMCError
+
+LENS_CHOICES = ("veach", "new")
+REGENERATION_CHOICES = ("stratified", "variance", "caustics", "variance+caustics")
+ELIMINATION_CHOICES = ("schedule", "acceptance")
+ADAPT_CHOICES = ("online", "pilot", "off")
+PATH_CLASS_NAMES = ("emitter", "direct", "diffuse", "caustic", "glass")
+R_MODES = ("quantum", "count")
+CAUSTIC_WEIGHTS = ("constant", "balance", "paper")
+
+
+def _opt(default, help, cli=None, nargs=None, choices=None, **kw):
+    md = {"help": help, "cli": cli, "nargs": nargs, "choices": choices}
+    if isinstance(default, (list, tuple, dict)):
+        return field(default_factory=lambda d=default: type(d)(d), metadata=md, **kw)
+    return field(default=default, metadata=md, **kw)
+
+
+@dataclass
+class PMCSettings:
+    population: int = _opt(5000, "population size P: chains running at once", cli=int)
+    mutations: int = _opt(20, "K: mutations per member per inner step", cli=int)
+    radii: tuple = _opt((5.0, 10.0, 50.0), "perturbation mixture: one component per radius d_c, pixels",
+                        cli=float, nargs="+")
+    eliminate: float = _opt(0.4, "q: expected fraction of the population stopped per inner step "
+                                 "(chains make M = K / q mutations on average)", cli=float)
+    S: int | None = _opt(None, "outer iterations (one set of pools each); default 1, or as many as --time allows",
+                         cli=int)
+    T: int | None = _opt(None, "cap on inner steps per outer iteration; seeds of the pool not reached by then "
+                               "are paid their path-tracing energy (default: no cap, the pool is used up)", cli=int)
+    spp_estimate: int = _opt(16, "pre-pass samples per pixel for the mean path energy E~ (and the tracking image)",
+                             cli=int)
+    n_uniform: int = _opt(1, "N_uniform: stratified pool positions per pixel per outer iteration", cli=int)
+    lens: str = _opt("veach", "lens perturbation: 'veach' (Veach's lens + caustics perturbations) or 'new' "
+                              "(the paper's, for every path form)", cli=str, choices=LENS_CHOICES)
+    perturbations: tuple = _opt(("lens", "caustic"), "with lens='veach': which of Veach's perturbations run "
+                                                     "(paths of the other form stay put)", cli=str, nargs="+",
+                                choices=("lens", "caustic"))
+    regeneration: str = _opt("stratified", "regeneration pools: 'stratified' (E), 'variance', 'caustics', "
+                                           "'variance+caustics'", cli=str, choices=REGENERATION_CHOICES)
+    n_variance: int = _opt(0, "N_variance: extra positions per outer iteration drawn by perceptual variance",
+                           cli=int)
+    n_caustics: int = _opt(0, "N_caustics (N_L): light subpaths traced per outer iteration for the caustics pool",
+                           cli=int)
+    caustic_weights: str = _opt("constant", "weights of eye- and light-found caustic seeds: 'constant', "
+                                            "'balance' (per path), 'paper'", cli=str, choices=CAUSTIC_WEIGHTS)
+    r_mode: str = _opt("quantum", "how a seed's weight R enters: 'quantum' (deposits R e_d) or 'count' "
+                                  "(chain count from W R, deposits e_d)", cli=str, choices=R_MODES)
+    display_scale: float | None = _opt(None, "radiance to cd/m^2 for the perceptual variance (default: "
+                                             "the pre-pass's mean luminance maps to 100 cd/m^2)", cli=float)
+    pt_classes: tuple = _opt(("emitter",), "path classes estimated by path tracing and never redistributed "
+                                           "(emitter = E S* L, direct = E D L); () = the paper's all paths",
+                             cli=str, nargs="*", choices=PATH_CLASS_NAMES)
+    elimination: str = _opt("schedule", "elimination roulette: 'schedule' (continue with 1 - q, state-"
+                                        "independent) or 'acceptance' (prefer stopping well-explored members)",
+                            cli=str, choices=ELIMINATION_CHOICES)
+    min_continue: float = _opt(0.1, "acceptance rule: smallest continue probability", cli=float)
+    max_continue: float = _opt(0.95, "acceptance rule: largest continue probability (< 1: no member is immortal)",
+                               cli=float)
+    adapt_alpha: str = _opt("online", "mixture weights: 'online' (consistent), 'pilot' (exact: frozen after a "
+                                      "discarded pilot), 'off' (uniform)", cli=str, choices=ADAPT_CHOICES)
+    alpha_floor: float = _opt(0.05, "smallest mixture weight of a component", cli=float)
+    pilot_steps: int = _opt(4, "inner steps of the pilot population (adapt_alpha='pilot')", cli=int)
+
+    # -- validation -------------------------------------------------------------------------------
+    def validate(self) -> "PMCSettings":
+        def integer(name, lo, allow_none=False):
+            v = getattr(self, name)
+            if v is None and allow_none:
+                return
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+                if isinstance(v, numbers.Real) and float(v).is_integer():
+                    setattr(self, name, int(v))
+                    v = int(v)
+                else:
+                    raise PyrenderPMCError(f"pmc-er-e option {name} must be an integer, got {v!r}")
+            if v < lo:
+                raise PyrenderPMCError(f"pmc-er-e option {name} must be >= {lo}, got {v}")
+
+        def real(name, lo, hi, lo_open=False, hi_open=False, allow_none=False):
+            v = getattr(self, name)
+            if v is None and allow_none:
+                return
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(float(v)):
+                raise PyrenderPMCError(f"pmc-er-e option {name} must be a finite number, got {v!r}")
+            v = float(v)
+            if v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
+                lb, hb = "(" if lo_open else "[", ")" if hi_open else "]"
+                raise PyrenderPMCError(f"pmc-er-e option {name} must be in {lb}{lo}, {hi}{hb}, got {v}")
+            setattr(self, name, v)
+
+        def choice(name, options):
+            v = getattr(self, name)
+            if v not in options:
+                raise PyrenderPMCError(f"pmc-er-e option {name} must be one of {', '.join(map(repr, options))}, "
+                                       f"got {v!r}")
+
+        integer("population", 1)
+        integer("mutations", 1)
+        integer("S", 1, allow_none=True)
+        integer("T", 1, allow_none=True)
+        integer("spp_estimate", 1)
+        integer("n_uniform", 1)
+        integer("n_variance", 0)
+        integer("n_caustics", 0)
+        integer("pilot_steps", 1)
+        real("eliminate", 0.0, 1.0, lo_open=True, hi_open=True)
+        real("min_continue", 0.0, 1.0, lo_open=True)
+        real("max_continue", 0.0, 1.0, lo_open=True, hi_open=True)
+        real("alpha_floor", 0.0, 1.0)
+        real("display_scale", 0.0, math.inf, lo_open=True, allow_none=True)
+        if self.min_continue > self.max_continue:
+            raise PyrenderPMCError(f"pmc-er-e option min_continue ({self.min_continue}) exceeds max_continue "
+                                   f"({self.max_continue})")
+        choice("lens", LENS_CHOICES)
+        choice("regeneration", REGENERATION_CHOICES)
+        choice("elimination", ELIMINATION_CHOICES)
+        choice("adapt_alpha", ADAPT_CHOICES)
+        choice("r_mode", R_MODES)
+        choice("caustic_weights", CAUSTIC_WEIGHTS)
+        if isinstance(self.radii, (int, float)):
+            self.radii = (self.radii,)
+        try:
+            radii = tuple(float(r) for r in self.radii)
+        except (TypeError, ValueError):
+            raise PyrenderPMCError(f"pmc-er-e option radii must be a sequence of numbers, got {self.radii!r}")
+        if not radii:
+            raise PyrenderPMCError("pmc-er-e option radii must hold at least one radius")
+        if not all(math.isfinite(r) and r > 0.1 for r in radii):
+            raise PyrenderPMCError(f"pmc-er-e option radii: every radius must be finite and exceed the smallest "
+                                   f"perturbation radius 0.1 px, got {radii}")
+        self.radii = radii
+        if isinstance(self.perturbations, str):
+            self.perturbations = (self.perturbations,)
+        self.perturbations = tuple(self.perturbations)
+        bad = set(self.perturbations) - {"lens", "caustic"}
+        if bad or not self.perturbations:
+            raise PyrenderPMCError(f"pmc-er-e option perturbations must be a non-empty subset of ('lens', 'caustic'), "
+                                   f"got {self.perturbations!r}")
+        if isinstance(self.pt_classes, str):
+            self.pt_classes = (self.pt_classes,) if self.pt_classes else ()
+        self.pt_classes = tuple(self.pt_classes)
+        bad = set(self.pt_classes) - set(PATH_CLASS_NAMES)
+        if bad:
+            raise PyrenderPMCError(f"pmc-er-e option pt_classes: unknown class(es) {sorted(bad)}; "
+                                   f"known: {', '.join(PATH_CLASS_NAMES)}")
+        if set(self.pt_classes) == set(PATH_CLASS_NAMES):
+            raise PyrenderPMCError("pmc-er-e option pt_classes holds every path class: nothing would be "
+                                   "redistributed (use method='pt')")
+        wants_var = self.regeneration in ("variance", "variance+caustics")
+        wants_caus = self.regeneration in ("caustics", "variance+caustics")
+        if wants_var and self.n_variance <= 0:
+            raise PyrenderPMCError(f"regeneration={self.regeneration!r} needs n_variance > 0")
+        if wants_caus and self.n_caustics <= 0:
+            raise PyrenderPMCError(f"regeneration={self.regeneration!r} needs n_caustics > 0")
+        if not wants_var and self.n_variance:
+            raise PyrenderPMCError(f"n_variance={self.n_variance} needs regeneration='variance' or "
+                                   "'variance+caustics'")
+        if not wants_caus and self.n_caustics:
+            raise PyrenderPMCError(f"n_caustics={self.n_caustics} needs regeneration='caustics' or "
+                                   "'variance+caustics'")
+        return self
+
+    @property
+    def M(self) -> float:
+        """Expected mutations per chain: K / q."""
+        return self.mutations / self.eliminate
+
+    @classmethod
+    def names(cls):
+        return [f.name for f in fields(cls)]
+
+    @classmethod
+    def from_options(cls, options: dict) -> "PMCSettings":
+        known = set(cls.names())
+        bad = sorted(set(options) - known)
+        if bad:
+            raise PyrenderPMCError(f"unknown option(s) for method 'pmc-er-e': {', '.join(bad)} "
+                                   f"(known: {', '.join(sorted(known))})")
+        return cls(**options).validate()
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def add_cli_options(group) -> None:
+    """argparse options for every field with a CLI type (``--name``); defaults None = the dataclass's."""
+    for f in fields(PMCSettings):
+        md = f.metadata
+        if md.get("cli") is None:
+            continue
+        kw = {"type": md["cli"], "default": None, "help": md["help"], "dest": f.name}
+        if md.get("nargs"):
+            kw["nargs"] = md["nargs"]
+        if md.get("choices"):
+            kw["choices"] = md["choices"]
+        group.add_argument(f"--{f.name.replace('_', '-')}", **kw)
+
+
+def cli_options(args) -> dict:
+    out = {}
+    for f in fields(PMCSettings):
+        if f.metadata.get("cli") is None:
+            continue
+        v = getattr(args, f.name, None)
+        if v is not None:
+            out[f.name] = tuple(v) if isinstance(v, list) else v
+    return out
+
+
+def options_table() -> str:
+    """The Markdown table of options docs/pmc.md embeds (a test checks the doc holds it verbatim)."""
+    rows = ["| option (CLI) | default | meaning |", "|---|---|---|"]
+    for f in fields(PMCSettings):
+        default = f.default_factory() if f.default is MISSING else f.default
+        cli = f"`--{f.name.replace('_', '-')}`" if f.metadata.get("cli") else ""
+        rows.append(f"| `{f.name}` {cli} | `{default!r}` | {f.metadata['help']} |")
+    return "\n".join(rows)
