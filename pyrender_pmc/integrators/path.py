@@ -16,7 +16,9 @@ class PathTracer:
     ``mean = sum / n`` and ``var(mean) = (sum2 / n - mean^2) / (n - 1)``.
     """
 
-    def __init__(self, dscene, seed: int = 0):
+    def __init__(self, dscene, seed: int = 0, first_sample: int = 0):
+        """``first_sample``: index of this film's first sample in the (seed, pixel) random stream, so a
+        later film continues a seed's sequence with new numbers (benchmarks/make_reference.py)."""
         import pyopencl as cl
         self.ds = dscene
         self.ctx = dscene.ctx
@@ -32,6 +34,7 @@ class PathTracer:
         for b in (self.film_sum, self.film_sum2, self.ray_count):
             cl.enqueue_fill_buffer(self.ctx.queue, b, np.uint32(0), 0, b.size)
         self.samples_per_pixel = 0
+        self.first_sample = int(first_sample)
         self.seconds = 0.0
         self._scene_args = self.ds.args()
 
@@ -41,7 +44,7 @@ class PathTracer:
         enqueued = False
         try:
             self.kernel(self.ctx.queue, (self.n_pixels,), None, *self._scene_args,
-                        np.uint32(self.seed), np.uint32(self.samples_per_pixel), np.int32(spp),
+                        np.uint32(self.seed), np.uint32(self.first_sample + self.samples_per_pixel), np.int32(spp),
                         self.film_sum, self.film_sum2, self.ray_count)
             enqueued = True
             self.ctx.queue.finish()
@@ -56,6 +59,20 @@ class PathTracer:
         self.samples_per_pixel += spp
         self.seconds += dt
         return dt
+
+    def read_moments(self):
+        """(sum HxWx3, sum of squares HxWx3, non-finite sample count, rays) of this film's samples, float64."""
+        import pyopencl as cl
+        n = self.n_pixels
+        s = np.empty((n, 4), np.float32)
+        s2 = np.empty((n, 4), np.float32)
+        rc = np.empty(n, np.uint32)
+        cl.enqueue_copy(self.ctx.queue, s, self.film_sum)
+        cl.enqueue_copy(self.ctx.queue, s2, self.film_sum2)
+        cl.enqueue_copy(self.ctx.queue, rc, self.ray_count)
+        shape = (self.ds.height, self.ds.width, 3)
+        return (s[:, :3].astype(np.float64).reshape(shape), s2[:, :3].astype(np.float64).reshape(shape),
+                int(s[:, 3].sum()), int(rc.astype(np.uint64).sum()))
 
     def read(self):
         """(mean image HxWx3, variance of the mean HxWx3, non-finite sample count, rays traced)."""

@@ -23,7 +23,8 @@ from . import shapes as _shapes
 from . import mesh as _mesh
 from .transform import parse_transform, apply_to_triangles, apply_points, similarity_scale
 
-TOP_KEYS = ("camera", "materials", "shapes", "integrator", "asset_paths", "description")
+TOP_KEYS = ("camera", "materials", "shapes", "integrator", "asset_paths", "description", "benchmark")
+BENCHMARK_KEYS = ("caustic_crop",)
 CAMERA_KEYS = ("origin", "target", "up", "fov", "resolution")
 INTEGRATOR_KEYS = ("max_segments", "rr_start")
 
@@ -96,10 +97,10 @@ def load_scene(path_or_dict, assets=None, *, camera=None) -> Scene:
         ext = path.suffix.lower()
         if ext == ".pbrt":            # docs/formats.md
             from ..interop.pbrt import load_pbrt
-            return load_pbrt(path, assets=assets)
+            return _benchmark_sidecar(load_pbrt(path, assets=assets), path)
         if ext in (".gltf", ".glb"):
             from ..interop.gltf import load_gltf
-            return load_gltf(path, assets=assets, camera=camera)
+            return _benchmark_sidecar(load_gltf(path, assets=assets, camera=camera), path)
         label = str(path_or_dict)
         data = _read_json(path, label)
         scene_dir, source = path.parent if str(path.parent) else Path("."), str(path)
@@ -108,7 +109,41 @@ def load_scene(path_or_dict, assets=None, *, camera=None) -> Scene:
     return _build(Ctx(label), data, scene_dir, source, assets)
 
 
+def sidecar_path(path) -> Path:
+    """``room.pbrt`` -> ``room.benchmark.json`` beside it: the benchmark settings of an imported scene."""
+    path = Path(path)
+    return path.with_name(path.stem + ".benchmark.json")
+
+
+def _benchmark_sidecar(scene: Scene, path: Path) -> Scene:
+    side = sidecar_path(path)
+    if side.exists():
+        label = str(side)
+        data = _read_json(side, label)
+        ctx = Ctx(label)
+        check_keys(ctx, data, "", ("benchmark", "description"), required=("benchmark",))
+        scene.caustic_crop = _benchmark(ctx, data["benchmark"], scene.camera)
+    return scene
+
+
 # ------------------------------------------------------------------------------------------- parts
+
+def _benchmark(ctx: Ctx, b, camera: CameraDesc):
+    """'benchmark': {"caustic_crop": [x0, y0, x1, y1]} -> the crop tuple (or None)."""
+    check_keys(ctx, b, "benchmark", BENCHMARK_KEYS)
+    if "caustic_crop" not in b:
+        return None
+    c = b["caustic_crop"]
+    f = "benchmark.caustic_crop"
+    if not isinstance(c, list) or len(c) != 4:
+        raise ctx.error(f"expected [x0, y0, x1, y1] (pixels), got {c!r}", f)
+    x0, y0, x1, y1 = (integer(ctx, v, f"{f}[{i}]") for i, v in enumerate(c))
+    w, h = camera.width, camera.height
+    if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
+        raise ctx.error(f"rectangle {c} is empty or outside the {w}x{h} image (need 0 <= x0 < x1 <= {w}, "
+                        f"0 <= y0 < y1 <= {h}; the end is exclusive)", f)
+    return (x0, y0, x1, y1)
+
 
 def _camera(ctx: Ctx, c) -> CameraDesc:
     check_keys(ctx, c, "camera", CAMERA_KEYS, required=("origin", "target", "fov", "resolution"))
@@ -237,6 +272,7 @@ def _build(ctx: Ctx, data, scene_dir: Path, source, assets) -> Scene:
         raise ctx.error("expected a string", "description")
     camera = _camera(ctx, data["camera"])
     max_seg, rr = _integrator(ctx, data.get("integrator", {}))
+    caustic_crop = _benchmark(ctx, data["benchmark"], camera) if "benchmark" in data else None
 
     mats = data["materials"]
     if not isinstance(mats, dict) or not mats:
@@ -356,4 +392,5 @@ def _build(ctx: Ctx, data, scene_dir: Path, source, assets) -> Scene:
         shapes=infos,
         source=source,
         warnings=scene_warnings,
+        caustic_crop=caustic_crop,
     )

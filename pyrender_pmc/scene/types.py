@@ -79,6 +79,19 @@ class Scene:
     tri_two_sided: Optional[np.ndarray] = None   # (T,) bool: emitter emits on both sides; None = all one-sided
     source: Optional[str] = None   # scene file, if loaded from one
     warnings: list = field(default_factory=list)
+    caustic_crop: Optional[tuple] = None  # (x0, y0, x1, y1) half-open pixel rectangle at the camera's own
+                                          # resolution (scene-file "benchmark.caustic_crop"); None = not given
+
+    def caustic_crop_at(self, resolution=None):
+        """The caustic crop for a render at ``resolution`` (w, h) (None = the camera's): x scaled by
+        w/camera.width, y by h/camera.height, rounded outward. None when the scene names no crop."""
+        if self.caustic_crop is None:
+            return None
+        own = (self.camera.width, self.camera.height)
+        if resolution is None or tuple(resolution) == own:
+            return tuple(self.caustic_crop)
+        from ..metrics import scale_crop
+        return scale_crop(self.caustic_crop, own, tuple(resolution))
 
     @property
     def n_triangles(self) -> int:
