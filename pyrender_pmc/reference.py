@@ -232,6 +232,6 @@ def render_run(st: ReferenceState, dscene, seed: int, spp=None, seconds=None, ch
             progress(k, st)
         if on_chunk is not None:
             on_chunk(st)
-    st.meta["stopped_by"] = ("spp" if spp is not None and done >= spp else
-                             "targets" if targets_met() else "seconds")
+    run["stopped_by"] = st.meta["stopped_by"] = ("spp" if spp is not None and done >= spp else
+                                                 "targets" if targets_met() else "seconds")
     return st

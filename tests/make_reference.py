@@ -5,6 +5,10 @@
 The reference stores the mean image and the per-pixel variance of the mean (from the film's second
 moment), plus a JSON record of how it was made. Tests fail (they do not skip or regenerate) when a
 reference is missing.
+
+This makes the fixed test reference (one seed, an EXR pair). Benchmark references — resumable, merged over
+seeds, stopped at a target standard error — are made with benchmarks/make_reference.py; both formats load
+with pyrender_pmc.metrics.load_reference.
 """
 import argparse
 import datetime

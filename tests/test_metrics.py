@@ -237,8 +237,8 @@ def test_reference_noise_refusal():
 @pytest.fixture(scope="module")
 def tiny_cbox(ctx, cbox_path):
     from pyrender_pmc.scene.device import DeviceScene
-    import pyrender_pmc as pp
-    return DeviceScene(pp.load_scene(cbox_path), ctx, resolution=(16, 16))
+    from pyrender_pmc.scene.loader import load_scene
+    return DeviceScene(load_scene(cbox_path), ctx, resolution=(16, 16))
 
 
 def _run(ds, seed, spp, chunk):
@@ -299,9 +299,9 @@ def test_load_reference_exr_pair():
 # ----------------------------------------------------------------------------------- caustic crops
 
 def test_scene_caustic_crops():
+    import json
     import warnings
     from pathlib import Path
-    import pyrender_pmc as pp
     repo = Path(__file__).resolve().parents[1]
     want = {"scenes/cornell-box/cornell-box.json": (144, 224, 212, 252),
             "scenes/dragon/dragon.json": (144, 150, 240, 220),
@@ -313,7 +313,6 @@ def test_scene_caustic_crops():
             if p.endswith(".pbrt"):
                 s = load_scene(repo / p)
             else:
-                import json
                 d = json.loads((repo / p).read_text())
                 d.pop("asset_paths", None)
                 d["shapes"] = [x for x in d["shapes"] if x["type"] != "mesh"]   # no mesh needed for the field
@@ -322,7 +321,6 @@ def test_scene_caustic_crops():
         w, h = s.camera.width, s.camera.height
         assert s.caustic_crop_at((w, h)) == crop
         assert s.caustic_crop_at((2 * w, 2 * h)) == tuple(2 * v for v in crop)
-    del pp
 
 
 def test_benchmark_field_validation():

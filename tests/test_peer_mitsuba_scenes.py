@@ -4,7 +4,7 @@
   near-mirror silver block (GGX alpha 0.05), left-handed pbrt camera (``CameraDesc.handedness ==
   "left"``, exported to Mitsuba as ``look_at(...) @ scale(-1, 1, 1)``), max_segments 6 (maxdepth 5).
 * ``scenes/dragon/dragon.json``: 100k-triangle glass dragon with smooth shading normals over a grey
-  floor, one small (1 x 1) area light of radiance 2500: camera -> glass -> ... -> light paths are only
+  floor, one small (2 x 2) area light of radiance 625 behind the head: camera -> glass -> ... -> light paths are only
   found by BSDF sampling, so the glass and the caustic are heavy-tailed.
 
 Same statistics as ``tests/test_peer_mitsuba.py`` (helpers imported from it): K seeds of each renderer;
@@ -15,8 +15,8 @@ p > 1e-3; whole-image and region Welch tests, two-sided p > 1e-3 each; power: ou
 
 Regions: the caustic under the glass sphere (bright floor pixels under the sphere's image in a separate
 pilot render of ours, as in the Cornell-box test); for the dragon, the pixels whose primary ray hits
-the glass, and the floor under the head (the head's shadow and caustic, the box x 102..174, y 138..205
-of the 320x240 image from scenes/dragon/README.md, glass pixels removed). Primary-hit masks come from a
+the glass, and the floor under the head (the head's shadow and caustic: the scene's
+``benchmark.caustic_crop``, scenes/dragon/README.md, scaled to the test resolution, glass pixels removed). Primary-hit masks come from a
 ray cast through the pixel centres (Mitsuba's ``ray_intersect``: geometry only, not the compared images).
 
 Sizes (2 shared cores; the file runs in about 1.5 min): pbrt box 64^2, K = 16 x 256 spp, 8x8 blocks;
@@ -114,8 +114,8 @@ def renders(request):
         y, x = np.mgrid[0:h, 0:w]
         s = w / 320.0
         regions["glass"] = glass
-        regions["under-head"] = ((x + 0.5 >= 102 * s) & (x + 0.5 <= 175 * s) & (y + 0.5 >= 138 * s)
-                                 & (y + 0.5 <= 206 * s) & ~glass)
+        x0, y0, x1, y1 = scene.caustic_crop_at((w, h))      # the scene's benchmark.caustic_crop
+        regions["under-head"] = (x >= x0) & (x < x1) & (y >= y0) & (y < y1) & ~glass
     if grey:
         for img in (ours, ref):
             assert np.allclose(img[..., 0], img[..., 1]) and np.allclose(img[..., 0], img[..., 2])
