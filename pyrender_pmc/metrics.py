@@ -112,7 +112,7 @@ def tvi_scotopic(L):
                    = log10 L − 0.395                       if log10 L >= −1.44
 
     Breakpoints: at −3.94 the middle branch gives (0.0043)^2.18 − 2.86 = −2.8599934; at −1.44 it gives
-    1.0168^2.18 − 2.86 = −1.82283 against −1.44 − 0.395 = −1.835 (a step of 0.0122 decades, 2.8 %).
+    1.0168^2.18 − 2.86 = −1.82301 against −1.44 − 0.395 = −1.835 (a step of 0.0120 decades, 2.8 %).
     """
     t = _log10(L)
     mid = np.power(np.clip(0.405 * t + 1.6, 0.0, None), 2.18) - 2.86
