@@ -36,18 +36,18 @@ def bench_pt(ds, spp, repeats):
 
 
 def bench_mutations(ds, settings, steps, repeats):
+    """mutation rays/s, mutations/s and rays per mutation of the driver's inner steps (seeding excluded)"""
     p = PMCERE(ds, settings, seed=2)
     p.estimate_mean_energy()
-    p._write_alpha()
-    pool = p.stratified_pool()
-    cursor = p.regenerate(pool, 0)
-    p.mutate()  # warm-up
-    p.eliminate()
+    p.start_iteration()
+    p.step()  # warm-up
     res = []
     for _ in range(repeats):
         rays_dt, muts, secs = 0, 0, 0.0
         for _ in range(steps):
-            cursor = p.regenerate(pool, cursor) if cursor < len(pool) else cursor
+            if p.iteration_exhausted():
+                p.start_iteration()
+            p.regenerate()
             r0 = p.rays()
             t0 = time.perf_counter()
             before = p.stats["mutations_tried"]
@@ -57,6 +57,7 @@ def bench_mutations(ds, settings, steps, repeats):
             muts += p.stats["mutations_tried"] - before
             p.eliminate()
         res.append((rays_dt / secs, muts / secs, rays_dt / max(muts, 1)))
+    p.finish_stats()
     st = p.stats
     kinds = {k: (st[f"{k}_accepted"] / max(st[f"{k}_tried"], 1), st[f"{k}_tried"]) for k in ("lens", "caustic")}
     return np.median(np.array(res), axis=0), kinds, st["not_perturbable"] / max(st["mutations_tried"], 1)

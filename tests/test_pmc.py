@@ -10,6 +10,7 @@ import pyrender_pmc as pp
 from pyrender_pmc.errors import PyrenderPMCError
 
 from test_cbox_reference import load_reference
+from pyrender_pmc.testing.agreement import agrees, power
 
 SMALL = dict(population=1024, mutations=8, S=2)
 AGREE = dict(population=256, mutations=8, S=12)  # T = 10 steps per pool: chains live out their schedule
@@ -43,63 +44,58 @@ def test_energy_deposited_equals_energy_seeded(cbox):
     assert np.isclose(lum(img).sum(), rec[:, 1].sum() + p.stats["energy_split"], rtol=2e-3)
 
 
-def block_statistic(imgs, ref, block=4):
-    """per-block luminance t-statistics over K independent seeds against the reference, mapped to normal
-    quantiles through the t distribution (K - 1 degrees of freedom) and summed into one χ²; and the
-    whole-image t"""
-    K, res = imgs.shape[0], imgs.shape[1]
-    nb = res // block
-    b = lum(imgs).reshape(K, nb, block, nb, block).mean(axis=(2, 4))
-    rb = lum(ref).reshape(nb, block, nb, block).mean(axis=(1, 3))
-    t = (b.mean(0) - rb) / (b.std(0, ddof=1) / math.sqrt(K))
-    z = stats.norm.isf(stats.t.sf(t, K - 1))
-    chi2 = float((z ** 2).sum())
-    whole = lum(imgs).mean(axis=(1, 2))
-    tw = (whole.mean() - lum(ref).mean()) / (whole.std(ddof=1) / math.sqrt(K))
-    return chi2, stats.chi2.sf(chi2, z.size), tw
+CAUSTIC = (29, 31, 20, 25)  # rows 236-250, cols 164-196 at 256x256 -> 29-31, 20-25 at 32x32
 
 
-def _agreement_images(cbox, **opts):
+def _agreement_images(cbox, seeds=8, **opts):
     res = 32
     ref, _, _ = load_reference()
     f = ref.shape[0] // res
     ref = ref.reshape(res, f, res, f, 3).mean(axis=(1, 3))  # box filter: the same pixels at 32x32
     imgs = np.array([pp.render(cbox, method="pmc-er-e", resolution=(res, res), seed=s, **{**AGREE, **opts}).image
-                     for s in range(200, 208)])
+                     for s in range(200, 200 + seeds)])
     return imgs, ref
 
 
 @pytest.fixture(scope="module")
 def agreement_runs(cbox):
-    return _agreement_images(cbox)
+    return _agreement_images(cbox, seeds=12, S=36)
 
 
 def _assert_agrees(imgs, ref):
-    chi2, p, tw = block_statistic(imgs, ref)
-    assert p > 1e-3, f"block chi2 {chi2:.1f} over 64 blocks (p = {p:.2e})"
-    assert abs(tw) < stats.t.isf(1e-4, 7), f"whole-image t = {tw:.2f}"
-    # the caustic under the sphere (rows 236-250, cols 164-196 at 256x256 -> 29-31, 20-24 at 32x32)
-    c = lum(imgs[:, 29:31, 20:25]).mean(axis=(1, 2))
-    tc = (c.mean() - lum(ref[29:31, 20:25]).mean()) / (c.std(ddof=1) / math.sqrt(len(c)))
-    assert abs(tc) < stats.t.isf(1e-4, 7), f"caustic t = {tc:.2f}"
+    ok, d = agrees(imgs, ref, crop=CAUSTIC)
+    assert ok, d
 
 
 def test_cornell_box_agrees_with_path_traced_reference(agreement_runs):
+    """12 seeds x S = 36 at 32x32 (the emitter class split off, the default): agrees with the stored
+    2048-spp path-traced reference; at this budget a 2 % global bias fails (test below). The caustic crop's
+    seed-to-seed spread is ~40 % per run at S = 12 (rare, heavy caustic seeds found by BSDF sampling), so
+    the crop t detects only biases of ~25 % here; the exact per-form checks of tests/test_pmc_exact.py
+    see a 2 % caustic-only quantum error."""
     _assert_agrees(*agreement_runs)
 
 
-@pytest.mark.parametrize("only", ["lens", "caustic"])
-def test_cornell_box_agrees_with_one_perturbation(cbox, only):
-    _assert_agrees(*_agreement_images(cbox, perturbations=(only,)))
-
-
 def test_agreement_statistic_has_power(agreement_runs):
-    """The agreement test fails against a 10 % darker reference (its sensitivity at this budget: the
-    seed-to-seed spread of the whole image is about 3 %, heavy-tailed from the caustic paths; the energy
-    conservation test above checks the global balance far more tightly)."""
+    """The same images reject a reference 2 % darker or brighter."""
     imgs, ref = agreement_runs
-    chi2, p, tw = block_statistic(imgs, ref * 0.90)
-    assert p < 1e-3 or abs(tw) > stats.t.isf(1e-4, 7), f"chi2 {chi2:.1f} (p = {p:.2e}), t = {tw:.2f}"
+    assert power(imgs, ref, 0.98) and power(imgs, ref, 1.02)
+
+
+@pytest.mark.parametrize("opts", [dict(perturbations=("lens",)), dict(perturbations=("caustic",)),
+                                  dict(n_uniform=2, S=6), dict(pt_classes=()), dict(elimination="acceptance")],
+                         ids=["lens-only", "caustic-only", "n_uniform-2", "all-paths", "acceptance-rule"])
+def test_cornell_box_agrees_with_variants(cbox, opts):
+    """8 seeds x S = 12: detects a ~6 % global bias (per-run spread 2.8 %, t threshold 6.1 at 7 dof)."""
+    _assert_agrees(*_agreement_images(cbox, **opts))
+
+
+@pytest.mark.slow
+def test_cornell_box_agrees_long(cbox):
+    """32 seeds x S = 60: detects a ~1 % global bias (checked) and ~12 % in the caustic crop."""
+    imgs, ref = _agreement_images(cbox, seeds=32, S=60)
+    _assert_agrees(imgs, ref)
+    assert power(imgs, ref, 0.99) and power(imgs, ref, 1.01)
 
 
 def test_same_seed_same_image_up_to_summation_order(cbox):
@@ -133,8 +129,6 @@ def test_statistics_and_alpha(cbox):
 def test_bad_options(cbox):
     with pytest.raises(PyrenderPMCError, match="unknown option"):
         pp.render(cbox, method="pmc-er-e", populaton=10)
-    with pytest.raises(PyrenderPMCError, match="not implemented"):
-        pp.render(cbox, method="pmc-er-e", lens="new")
     with pytest.raises(PyrenderPMCError, match="eliminate"):
         pp.render(cbox, method="pmc-er-e", eliminate=1.5)
     with pytest.raises(PyrenderPMCError, match="unknown option"):

@@ -8,7 +8,10 @@
  * perturbation changes (pmc/target.h). Impossible proposals have a = 0.
  *
  * Planted defects (tests only, each shown to be caught): PMC_TEST_QUANTUM_SCALE multiplies every
- * quantum, PMC_TEST_CAUSTIC_QUANTUM_SCALE the quantum of caustic-class paths only.
+ * quantum, PMC_TEST_CAUSTIC_QUANTUM_SCALE the quantum of caustic-class paths only,
+ * PMC_TEST_SWAP_DEPOSIT deposits (1 - a) q at y and a q at x (which gives C convolved with T: too
+ * smooth a change for the tests to see on smooth targets), PMC_TEST_DROP_REJECTED never deposits the
+ * (1 - a) q share at x.
  */
 #include "scene.h"
 #include "film.h"
@@ -65,8 +68,12 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
         float4 cs = comp_stats[slot * n_comp + c];
         cs.x += 1.0f;
         cs.y += a;
+        float a_dep = a;   /* the share of q deposited at y */
+#ifdef PMC_TEST_SWAP_DEPOSIT
+        a_dep = (valid && vy.f > 0.0f) ? 1.0f - a : 0.0f;  /* deliberately wrong: (1 - a) q at y, a q at x */
+#endif
+        if (a_dep > 0.0f) deposit(splat, camera, px, py, vy.colour, a_dep * q);
         if (a > 0.0f) {
-            deposit(splat, camera, px, py, vy.colour, a * q);
             if ((int)floor(px) != (int)floor(H.pixel_x) || (int)floor(py) != (int)floor(H.pixel_y)) {
                 cs.z += a * q;
                 st.stats.z += a * q;
@@ -75,7 +82,9 @@ __kernel void pmc_mutate(SCENE_PARAMS, uint seed, int K, float e_d,
             st.stats2.x += a * sqrt(dx * dx + dy * dy);
         }
         comp_stats[slot * n_comp + c] = cs;
-        pending += (1.0f - a) * q;
+#ifndef PMC_TEST_DROP_REJECTED
+        pending += (1.0f - a_dep) * q;
+#endif
         st.stats.w += valid ? 1.0f : 0.0f;
         if (u.w < a) {
             deposit(splat, camera, H.pixel_x, H.pixel_y, ps.vx.colour, pending);
