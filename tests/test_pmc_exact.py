@@ -293,3 +293,60 @@ def test_chain_deposits_equal_the_target(ctx):
     assert abs(_ring_t(D, u2, res)) < 4
     D, u2, P, res = _deposit_image(ctx, defines={"PMC_TEST_DROP_REJECTED": 1})
     assert abs(_ring_t(D, u2, res)) > 5  # the shape alone is wrong (C x acceptance), besides the missing energy
+
+
+# ---- seeds are unbiased weighted samples of C, checked against C computed independently ---------------
+def _seed_cells(ctx, defines=None, n=200_000, res=16):
+    """E[W φ(kept path)] over seeds at uniform raster points vs (1/A_img) ∫∫ C φ by Monte Carlo on the
+    analytic target, for φ = (4x4 image blocks) x (light point near / far from the floor point): per-cell z."""
+    from test_pmc_lens import LIGHT, exact_samples, floor_scene, target  # noqa: F401
+    from pyrender_pmc.scene.device import camera_record
+    sc = floor_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    pop = Population(ds, n, 7, 1, defines=defines)
+    rng = np.random.default_rng(31)
+    pos = rng.uniform(0, res, (n, 2)).astype(np.float32)
+    pop.record(pos, np.arange(n, dtype=np.uint64), np.ones(n, np.float32), 0, 0, np.arange(n, dtype=np.int32))
+    v = np.empty(n * pop.maxv, layout.PATH_VERTEX)
+    cl.enqueue_copy(ds.ctx.queue, v, pop.verts)
+    v = v.reshape(n, pop.maxv)
+    h = pop.headers()
+    W = h["energy"].astype(np.float64)
+    ok = h["n_vertices"] == 3
+    assert np.all(W[~ok] == 0)
+    y = v[:, 2]["p"][:, :3].astype(np.float64)
+    x1 = v[:, 1]["p"][:, :3].astype(np.float64)
+
+    def cell(u, yy, xx):
+        """image block x (light point nearer to the floor point than the light's centre is: the half where
+        BSDF sampling puts it more often than NEE)"""
+        b = (np.clip(u[:, 1] * 4 // res, 0, 3) * 4 + np.clip(u[:, 0] * 4 // res, 0, 3)).astype(int)
+        centre = LIGHT.mean(axis=0)
+        return b * 2 + (np.linalg.norm(yy - xx, axis=1) < np.linalg.norm(centre[None] - xx, axis=1))
+    k = cell(pos[ok], y[ok], x1[ok])
+    lhs = np.bincount(k, weights=W[ok], minlength=32) / n
+    lhs2 = np.bincount(k, weights=W[ok] ** 2, minlength=32) / n
+    var_l = (lhs2 - lhs ** 2) / n
+    # Monte Carlo of the analytic target: u uniform on the image, y uniform on the light (area 1)
+    m = 2_000_000
+    u = rng.uniform(0, res, (m, 2))
+    yy = LIGHT[0] + rng.uniform(0, 1, (m, 1)) * (LIGHT[1] - LIGHT[0]) + rng.uniform(0, 1, (m, 1)) * (LIGHT[3] - LIGHT[0])
+    c, xx = target(cam, u, yy)
+    k = cell(u, yy, xx)
+    rhs = np.bincount(k, weights=c, minlength=32) / m
+    var_r = (np.bincount(k, weights=c ** 2, minlength=32) / m - rhs ** 2) / m
+    z_total = (lhs.sum() - rhs.sum()) / math.sqrt(var_l.sum() + var_r.sum())  # cells disjoint: ~independent
+    return (lhs - rhs) / np.sqrt(var_l + var_r), z_total, lhs.sum() / rhs.sum()
+
+
+def test_seed_energies_are_weighted_samples_of_the_target(ctx):
+    """Seeds of the floor + small light scene (paths E D L, NEE and BSDF candidates, MIS, the reservoir):
+    per cell (image block x light point near/far) the mean W over seeds equals the analytic ∫∫ C (|z| < 4.5
+    over 32 cells and in total; the total's standard error is ~0.3 %, so a ~1.5 % energy error is seen);
+    a seed energy 3 % too high on NEE candidates fails. (A wrong candidate-choice probability, √lum for
+    lum, is not seen here: few seeds of this scene have two candidates.)"""
+    z, z_total, ratio = _seed_cells(ctx)
+    assert np.abs(z).max() < 4.5 and abs(z_total) < 4.5, (np.round(z, 1), z_total, ratio)
+    z, z_total, ratio = _seed_cells(ctx, defines={"PMC_TEST_SEED_NEE_SCALE": "1.03f"})
+    assert abs(z_total) > 6, (z_total, ratio)

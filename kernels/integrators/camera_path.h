@@ -82,6 +82,9 @@ inline void recorder_interior(PathRecorder *rec, const SceneData *s, int seg, co
 /* a complete path of n_vertices (its light end is vertex n_vertices - 1; the interior is
  * x1 .. x_{n-2}, whose signature the recorder holds when this is called) */
 inline void recorder_candidate(PathRecorder *rec, float3 e, int n_vertices, int nee, const LightSample *ls) {
+#ifdef PMC_TEST_SEED_NEE_SCALE
+    if (nee) e *= PMC_TEST_SEED_NEE_SCALE;  /* deliberately wrong seed energy, only for the test that must catch it */
+#endif
     float l = luminance(e);
     if (!(l > 0.0f) || !isfinite(l)) return;
     int cls = path_class_of(rec->nonspec, n_vertices - 2, rec->v1_spec, rec->v2_spec);
