@@ -20,11 +20,13 @@
 #include "pmc/perturb_state.h"
 #include "pmc/perturb_lens_veach.h"
 #include "pmc/perturb_caustic_veach.h"
+#include "pmc/perturb_lens_new.h"
 
 inline int perturb_select(const __global PathVertex *x, int n, int enabled, int *index) {
     int k;
     if ((enabled & PERTURB_LENS_VEACH) && (k = lens_suitable(x, n)) >= 0) { *index = k; return PERTURB_LENS_VEACH; }
     if ((enabled & PERTURB_CAUSTIC_VEACH) && (k = caustic_suitable(x, n)) >= 0) { *index = k; return PERTURB_CAUSTIC_VEACH; }
+    if ((enabled & PERTURB_LENS_NEW) && (k = lens_new_suitable(x, n)) >= 0) { *index = k; return PERTURB_LENS_NEW; }
     *index = -1;
     return PERTURB_NONE;
 }
@@ -36,6 +38,7 @@ inline void perturb_prepare(const SceneData *s, const __global PathVertex *x, in
     switch (ps->kind) {
     case PERTURB_LENS_VEACH: lens_veach_prepare(s, x, n, ps); break;
     case PERTURB_CAUSTIC_VEACH: caustic_veach_prepare(s, x, n, ps); break;
+    case PERTURB_LENS_NEW: lens_new_prepare(s, x, n, ps); break;
     default:
         ps->vx.colour = path_colour(s, x, x, n, n);
         ps->vx.f = luminance(ps->vx.colour);
@@ -53,6 +56,8 @@ inline int perturb_propose(const SceneData *s, const __global PathVertex *x, int
         return lens_veach_propose(s, x, n, ps, u, radii[c], px0, py0, y, px, py, vy, t_ratio, rays);
     case PERTURB_CAUSTIC_VEACH:
         return caustic_veach_propose(s, x, n, ps, u, c, radii, alpha_cdf, n_comp, y, px, py, vy, t_ratio, rays);
+    case PERTURB_LENS_NEW:
+        return lens_new_propose(s, x, n, ps, u, radii[c], px0, py0, y, px, py, vy, t_ratio, rays);
     default:
         return 0;
     }
@@ -62,6 +67,7 @@ inline void perturb_accepted(const SceneData *s, const __global PathVertex *x, i
     switch (ps->kind) {
     case PERTURB_LENS_VEACH: lens_veach_accepted(s, x, n, ps); break;
     case PERTURB_CAUSTIC_VEACH: caustic_veach_accepted(s, x, n, ps); break;
+    case PERTURB_LENS_NEW: lens_new_accepted(s, x, n, ps); break;
     default: break;
     }
 }

@@ -131,3 +131,68 @@ __kernel void probe_connect_bounce(SCENE_PARAMS, const __global PathVertex *x, i
         out[2 + i] = (float4)(dot(w_out, truth), length(tp - col), 0.0f, 1.0f);
     }
 }
+
+/* ---- the new lens perturbation (pmc/perturb_lens_new.h) ----------------------------------------- */
+/* n proposals from path x as the mutation kernel draws them: out[2i] = (dx, dy, reported density, ok),
+ * out[2i+1] = (raster point of the eye ray's first hit y1 re-projected by the camera (NaN if none), f_y / f_x, h) */
+__kernel void probe_lens_new_proposals(SCENE_PARAMS, uint seed, const __global PathVertex *x, float px, float py,
+                                       int n_v, const __global float *radii, const __global float *alpha_cdf,
+                                       int n_comp, int n, __global PathVertex *scratch, __global float4 *out) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    int i = get_global_id(0);
+    if (i >= n) return;
+    Rng r = rng_init(seed, RNG_PURPOSE_TEST, (ulong)i, 0u);
+    float4 u = rng_next4(&r);
+    int c = mixture_component(u.x, alpha_cdf, n_comp);
+    __global PathVertex *y = scratch + (size_t)i * MAX_PATH_VERTICES;
+    y[1].p = (float4)(NAN);
+    PerturbState ps;
+    ps.index = lens_new_suitable(x, n_v);
+    out[2 * i] = (float4)(0.0f, 0.0f, 0.0f, -1.0f);
+    out[2 * i + 1] = (float4)(NAN, NAN, -1.0f, (float)ps.index);
+    if (ps.index < 0) return;
+    lens_new_prepare(&s, x, n_v, &ps);
+    float qx, qy, t_ratio;
+    PathValue vy;
+    uint rays = 0;
+    int ok = lens_new_propose(&s, x, n_v, &ps, u.yz, radii[c], px, py, y, &qx, &qy, &vy, &t_ratio, &rays);
+    float rx = NAN, ry = NAN, imp;
+    float3 p1 = y[1].p.xyz;
+    if (isfinite(p1.x) && !camera_project(s.camera, p1, &rx, &ry, &imp)) { rx = NAN; ry = NAN; }
+    float dx = qx - px, dy = qy - py;
+    out[2 * i] = (float4)(dx, dy, lens_new_density(sqrt(dx * dx + dy * dy), radii, alpha_cdf, n_comp), ok ? 1.0f : 0.0f);
+    out[2 * i + 1] = (float4)(rx - px, ry - py, ok && ps.vx.f > 0.0f ? vy.f / ps.vx.f : -1.0f, (float)ps.index);
+}
+
+/* move x by (dx, dy) into y (full path), then y by (-dx, -dy) into z; out[0] = (ok, max |z_j - x_j| over
+ * the whole path, f_y / f_x * f_z / f_y - 1, h), out[1] = (changed, max |y_j - x_j|, number of moved vertices, 0) */
+__kernel void probe_lens_new_reverse(SCENE_PARAMS, const __global PathVertex *x, float px, float py, int n_v,
+                                     float dx, float dy, __global PathVertex *y, __global PathVertex *z,
+                                     __global float4 *out) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    if (get_global_id(0) != 0) return;
+    PerturbState ps;
+    ps.index = lens_new_suitable(x, n_v);
+    out[0] = (float4)(0.0f, 0.0f, 0.0f, (float)ps.index);
+    out[1] = (float4)(0.0f);
+    if (ps.index < 0) return;
+    lens_new_prepare(&s, x, n_v, &ps);
+    uint rays = 0;
+    float qx, qy, t;
+    PathValue vy, vz;
+    if (!lens_new_propose(&s, x, n_v, &ps, (float2)(0.0f), 0.0f, px + dx, py + dy, y, &qx, &qy, &vy, &t, &rays)) return;
+    for (int j = ps.changed; j < n_v; ++j) y[j] = x[j];
+    float moved = 0.0f, mv = 0.0f;
+    for (int j = 0; j < n_v; ++j) { float e = length(y[j].p.xyz - x[j].p.xyz); mv = fmax(mv, e); if (e > 1e-6f) moved += 1.0f; }
+    out[1] = (float4)((float)ps.changed, mv, moved, 0.0f);
+    PerturbState py_s;
+    py_s.index = lens_new_suitable(y, n_v);
+    if (py_s.index != ps.index) { out[0].x = -2.0f; return; }
+    lens_new_prepare(&s, y, n_v, &py_s);
+    if (fabs(py_s.vx.f / vy.f - 1.0f) > 1e-3f) { out[0].x = -3.0f; out[0].z = py_s.vx.f / vy.f - 1.0f; return; }
+    if (!lens_new_propose(&s, y, n_v, &py_s, (float2)(0.0f), 0.0f, px, py, z, &qx, &qy, &vz, &t, &rays)) { out[0].x = -1.0f; return; }
+    for (int j = py_s.changed; j < n_v; ++j) z[j] = y[j];
+    float err = 0.0f;
+    for (int j = 0; j < n_v; ++j) err = fmax(err, length(z[j].p.xyz - x[j].p.xyz));
+    out[0] = (float4)(1.0f, err, (vy.f / ps.vx.f) * (vz.f / vy.f) - 1.0f, (float)ps.index);
+}

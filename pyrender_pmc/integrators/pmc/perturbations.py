@@ -14,8 +14,7 @@ NAMES = {K.PERTURB_LENS_VEACH: "lens", K.PERTURB_CAUSTIC_VEACH: "caustic", K.PER
 
 def enabled_mask(settings) -> int:
     if settings.lens == "new":
-        from ...errors import PyrenderPMCError
-        raise PyrenderPMCError("lens='new' is not implemented yet (available: 'veach')")
+        return K.PERTURB_LENS_NEW  # the new lens perturbation alone moves every path form
     m = 0
     if "lens" in settings.perturbations:
         m |= K.PERTURB_LENS_VEACH

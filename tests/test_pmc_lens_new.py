@@ -1,0 +1,203 @@
+"""The paper's new lens perturbation (kernels/pmc/perturb_lens_new.h, docs/lens-new.md).
+
+(a) >= 10^6 proposals from one fixed caustic path E D S S L through the Cornell box's glass sphere: the
+    raster point of the new first vertex (re-projected by the camera) is distributed with the mixture
+    density sum_c alpha_c [r <= d_c] / (pi d_c^2) (chi^2 over r^2 x angle cells);
+(b) the reverse move (back to the old raster point) returns the original path, every vertex, to 1e-4 of
+    the scene scale, for every path form the box's seeds hold (E L, E D L, E D D L, E S S D L, E D S S L, ...);
+(c) chains started from exact samples of C in analytic scenes (floor + small light: E D L; floor + planar
+    mirror + small light: the caustic E D S L, whose mirror point is held and whose light point is new)
+    keep C's distribution (chi^2 on the final pixel histogram), and the same check with the link-edge
+    geometry altered (-D PMC_TEST_DROP_LENS_NEW_JACOBIAN) fails.
+"""
+import numpy as np
+import pyopencl as cl
+import pytest
+from scipy import stats
+
+import pyrender_pmc as pp
+from pyrender_pmc import layout
+from pyrender_pmc.integrators.pmc import PMCSettings
+from pyrender_pmc.program import get_program
+from pyrender_pmc.scene.device import DeviceScene, camera_record
+
+from test_pmc_lens import (DEFINES, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_SPECULAR, _buf, _final_chi2, _path_buf,
+                           _reverse_probe, caustic_exact_samples, exact_samples, floor_scene, mirror_scene,
+                           run_chains, seed_paths, set_camera_vertex, set_vertex)
+
+RADII = np.array([2.0, 4.0, 8.0], np.float32)
+ALPHA = np.array([0.5, 0.3, 0.2])
+
+
+def signature(path):
+    return "".join("L" if (f & VTX_EMITTER) else ("S" if (f & VTX_SPECULAR) else "D") for f in path["flags"][1:])
+
+
+def find_paths(v, h, sig, margin=0.0, res=128, count=1):
+    out = []
+    for i in range(len(h)):
+        n = h["n_vertices"][i]
+        if n != len(sig) + 1 or signature(v[i, :n]) != sig:
+            continue
+        px, py = float(h["pixel_x"][i]), float(h["pixel_y"][i])
+        if min(px, py, res - px, res - py) < margin:
+            continue
+        out.append((v[i, :n].copy(), px, py))
+        if len(out) == count:
+            break
+    if not out:
+        raise AssertionError(f"no seed path of form E{sig}")
+    return out
+
+
+@pytest.fixture(scope="module")
+def cbox_ds(ctx, cbox_path):
+    sc = pp.load_scene(cbox_path)
+    sc.max_segments = MAXV - 1
+    return DeviceScene(sc, ctx, resolution=(128, 128))
+
+
+@pytest.fixture(scope="module")
+def cbox_seeds(cbox_ds):
+    return seed_paths(cbox_ds, n=16384)
+
+
+# ---- (a) density --------------------------------------------------------------------------------------
+
+def test_lens_new_first_vertex_density(ctx, cbox_ds, cbox_seeds):
+    (path, px, py), = find_paths(*cbox_seeds, "DSSL", margin=9)
+    n, chunk = 1_000_000, 1 << 16
+    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
+    cdf = np.cumsum(ALPHA).astype(np.float32)
+    cdf[-1] = 1
+    xb, rb, cb = _path_buf(ctx, path), _buf(ctx, RADII), _buf(ctx, cdf)
+    scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, chunk * MAXV * layout.PATH_VERTEX.itemsize)
+    out = np.empty((n, 2, 4), np.float32)
+    for k in range(0, n, chunk):
+        m = min(chunk, n - k)
+        part = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, m * 32)
+        prg.probe_lens_new_proposals(ctx.queue, (m,), None, *cbox_ds.args(), np.uint32(31 + k), xb, np.float32(px),
+                                     np.float32(py), np.int32(len(path)), rb, cb, np.int32(3), np.int32(m), scratch,
+                                     part)
+        cl.enqueue_copy(ctx.queue, out[k:k + m], part)
+    assert np.all(out[:, 1, 3] == len(path) - 1 + 1)  # h = n: the last chain is re-traced to a new light point
+    dx, dy = out[:, 1, 0].astype(np.float64), out[:, 1, 1].astype(np.float64)
+    assert np.all(np.isfinite(dx)), "every eye ray hits the closed box"
+    # the re-projected first vertex is the sampled raster point (the eye ray really goes through u')
+    assert np.max(np.hypot(dx - out[:, 0, 0], dy - out[:, 0, 1])) < 1e-2
+    r2, phi = dx * dx + dy * dy, np.arctan2(dy, dx)
+    d2 = RADII.astype(np.float64) ** 2
+    r2_edges = np.unique(np.concatenate([np.linspace(a, b, 7) for a, b in zip(np.concatenate([[0], d2[:-1]]), d2)]))
+    ph_edges = np.linspace(-np.pi, np.pi, 9)
+    hist, _, _ = np.histogram2d(r2, phi, bins=[r2_edges, ph_edges])
+    # analytic: density per unit area sum_c alpha_c [r <= d_c] / (pi d_c^2); a cell's area is d(r^2)/2 * d(phi)
+    mid = 0.5 * (r2_edges[1:] + r2_edges[:-1])
+    dens = np.array([sum(ALPHA[c] / (np.pi * d2[c]) for c in range(3) if m <= d2[c]) for m in mid])
+    cell = dens[:, None] * (np.diff(r2_edges) / 2)[:, None] * np.diff(ph_edges)[None, :]
+    assert abs(cell.sum() - 1) < 1e-9
+    # the density the kernel reports agrees with the analytic one
+    T = out[:, 0, 2].astype(np.float64)
+    idx = np.clip(np.searchsorted(r2_edges, out[:, 0, 0].astype(np.float64) ** 2 + out[:, 0, 1] ** 2) - 1, 0, len(mid) - 1)
+    inner = np.abs(np.sqrt(r2)[:, None] - RADII[None]).min(1) > 1e-3
+    np.testing.assert_allclose(T[inner], dens[idx][inner], rtol=1e-4)
+    exp = cell * n
+    chi2 = float(((hist - exp) ** 2 / exp).sum())
+    p = stats.chi2.sf(chi2, hist.size - 1)
+    assert p > 1e-3, f"chi2 {chi2:.1f} over {hist.size} cells (p = {p:.2e})"
+    ok = out[:, 0, 3] == 1
+    assert ok.mean() > 0.2, ok.mean()  # a useful share of the proposals are complete caustic paths
+    assert np.all(np.isfinite(out[ok, 1, 2])) and np.all(out[ok, 1, 2] >= 0)
+
+
+# ---- (b) reversibility ----------------------------------------------------------------------------------
+
+FORMS = ["L", "DL", "DDL", "SSDL", "DSSL", "DSSDL", "SDL", "DSDL", "SSDDL", "DDSSDL"]
+
+
+@pytest.mark.parametrize("sig", FORMS)
+def test_lens_new_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds, sig):
+    try:
+        paths = find_paths(*cbox_seeds, sig, margin=3, count=5)
+    except AssertionError:
+        pytest.skip(f"no E{sig} seed path in this sample")
+    scale = 559.2  # the box's size
+    rng = np.random.default_rng(5)
+    done = moved_all = 0
+    for path, px, py in paths:
+        prg, xb, yb, zb, ob = _reverse_probe(ctx, path, out_bytes=32)
+        for _ in range(40):
+            d = rng.uniform(-2.5, 2.5, 2).astype(np.float32)
+            prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(px), np.float32(py),
+                                       np.int32(len(path)), d[0], d[1], yb, zb, ob)
+            o = np.empty((2, 4), np.float32)
+            cl.enqueue_copy(ctx.queue, o, ob)
+            assert o[0, 3] >= 1, "every path form is perturbable"
+            if o[0, 0] == 0:
+                continue  # the forward move itself was impossible
+            assert o[0, 0] == 1, f"reverse of a possible move impossible (code {o[0, 0]}, {o[0, 2]})"
+            assert o[0, 1] < 1e-4 * scale, f"reverse move ends {o[0, 1]:.2e} away from the original path"
+            assert abs(o[0, 2]) < 2e-3
+            done += 1
+            # the expected vertices moved: all but the held ones and the unchanged tail
+            moved_all += o[1, 2]
+    assert done > 20, done
+    assert moved_all > 0
+
+
+# ---- (c) stationarity ------------------------------------------------------------------------------------
+
+def run_floor_chains(ctx, defines=None, P=100_000):
+    res = 32
+    sc = floor_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(41)
+    u, y, x1 = exact_samples(cam, P, rng, res)
+    v = np.zeros((P, 3), layout.PATH_VERTEX)
+    set_camera_vertex(v, cam, u)
+    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+    set_vertex(v, 2, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=2, light=0)
+    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), lens="new",
+                                                    adapt_alpha="off"), seed=43, defines=defines)
+    u2, _, _ = exact_samples(cam, 4 * P, rng, res)
+    return u, final, u2, p.stats, res
+
+
+def run_mirror_chains(ctx, defines=None, P=100_000):
+    res = 32
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(47)
+    u, y, x1, m = caustic_exact_samples(cam, P, rng, res)
+    v = np.zeros((P, 4), layout.PATH_VERTEX)
+    set_camera_vertex(v, cam, u)
+    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+    set_vertex(v, 2, m, (0, -1, 0), VTX_SPECULAR, sc.material_index("mirror"), prim=2)
+    set_vertex(v, 3, y, (0, 1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=4, light=0)
+    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), lens="new",
+                                                    adapt_alpha="off"), seed=53, defines=defines)
+    u2 = caustic_exact_samples(cam, 4 * P, rng, res)[0]
+    return u, final, u2, p.stats, res
+
+
+SCENES = {"floor": run_floor_chains, "mirror": run_mirror_chains}
+
+
+@pytest.mark.parametrize("scene", ["floor", "mirror"])
+def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
+    u, final, u2, st, res = SCENES[scene](ctx)
+    assert st["lens_new_tried"] == st["mutations_tried"]  # every path was moved by the new perturbation
+    assert st["not_perturbable"] == 0
+    acc = st["lens_new_accepted"] / st["lens_new_tried"]
+    assert 0.2 < acc < 0.99, acc
+    assert np.median(np.hypot(*(final - u).T)) > 1.0
+    chi2, p, cells = _final_chi2(u, final, u2, res)
+    assert p > 1e-3, f"{scene}: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
+
+
+@pytest.mark.parametrize("scene", ["floor", "mirror"])
+def test_lens_new_invariance_check_detects_a_wrong_link_geometry(ctx, scene):
+    u, final, u2, st, res = SCENES[scene](ctx, defines={"PMC_TEST_DROP_LENS_NEW_JACOBIAN": 1})
+    chi2, p, cells = _final_chi2(u, final, u2, res)
+    assert p < 1e-6, f"{scene}: a wrong link geometry was not detected: chi2 {chi2:.1f} over {cells} cells"
