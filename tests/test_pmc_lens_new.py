@@ -111,7 +111,8 @@ def test_lens_new_first_vertex_density(ctx, cbox_ds, cbox_seeds):
 
 # ---- (b) reversibility ----------------------------------------------------------------------------------
 
-FORMS = ["L", "DL", "DDL", "SSDL", "DSSL", "DSSDL", "SDL", "DSDL", "SSDDL", "DDSSDL"]
+# form -> how many vertices a move displaces (held specular vertices and the unchanged tail stay)
+FORMS = {"L": 1, "DL": 1, "DDL": 1, "SSDL": 3, "DSSL": 3, "DSSDL": 3, "SDL": 2, "DSDL": 2, "SSDDL": 3, "DDSSDL": 1}
 
 
 @pytest.mark.parametrize("sig", FORMS)
@@ -122,9 +123,20 @@ def test_lens_new_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds, sig):
         pytest.skip(f"no E{sig} seed path in this sample")
     scale = 559.2  # the box's size
     rng = np.random.default_rng(5)
-    done = moved_all = 0
+    done = 0
     for path, px, py in paths:
+        # the seeds' tracer offsets its rays along the normal, the re-trace along the ray: a seed is ~eps off
+        # the family the retrace moves in. Project it first (a zero move; what any accepted move gives).
         prg, xb, yb, zb, ob = _reverse_probe(ctx, path, out_bytes=32)
+        prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(px), np.float32(py),
+                                   np.int32(len(path)), np.float32(0), np.float32(0), yb, zb, ob)
+        proj = np.empty(MAXV, layout.PATH_VERTEX)
+        cl.enqueue_copy(ctx.queue, proj, yb)
+        o = np.empty((2, 4), np.float32)
+        cl.enqueue_copy(ctx.queue, o, ob)
+        if o[0, 0] != 1:
+            continue
+        prg, xb, yb, zb, ob = _reverse_probe(ctx, proj[:len(path)], out_bytes=32)
         for _ in range(40):
             d = rng.uniform(-2.5, 2.5, 2).astype(np.float32)
             prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(px), np.float32(py),
@@ -132,16 +144,15 @@ def test_lens_new_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds, sig):
             o = np.empty((2, 4), np.float32)
             cl.enqueue_copy(ctx.queue, o, ob)
             assert o[0, 3] >= 1, "every path form is perturbable"
-            if o[0, 0] == 0:
-                continue  # the forward move itself was impossible
+            if o[0, 0] in (0, 2):
+                continue  # the forward move itself was impossible, or gave a path with C = 0
             assert o[0, 0] == 1, f"reverse of a possible move impossible (code {o[0, 0]}, {o[0, 2]})"
             assert o[0, 1] < 1e-4 * scale, f"reverse move ends {o[0, 1]:.2e} away from the original path"
             assert abs(o[0, 2]) < 2e-3
             done += 1
             # the expected vertices moved: all but the held ones and the unchanged tail
-            moved_all += o[1, 2]
+            assert o[1, 2] == FORMS[sig], (o[1], sig)
     assert done > 20, done
-    assert moved_all > 0
 
 
 # ---- (c) stationarity ------------------------------------------------------------------------------------

@@ -165,7 +165,7 @@ __kernel void probe_lens_new_proposals(SCENE_PARAMS, uint seed, const __global P
 }
 
 /* move x by (dx, dy) into y (full path), then y by (-dx, -dy) into z; out[0] = (ok, max |z_j - x_j| over
- * the whole path, f_y / f_x * f_z / f_y - 1, h), out[1] = (changed, max |y_j - x_j|, number of moved vertices, 0) */
+ * the whole path, f_y / f_x * f_z / f_y - 1, h) (ok = 2: y has C = 0), out[1] = (changed, max |y_j - x_j|, number of moved vertices, 0) */
 __kernel void probe_lens_new_reverse(SCENE_PARAMS, const __global PathVertex *x, float px, float py, int n_v,
                                      float dx, float dy, __global PathVertex *y, __global PathVertex *z,
                                      __global float4 *out) {
@@ -185,6 +185,7 @@ __kernel void probe_lens_new_reverse(SCENE_PARAMS, const __global PathVertex *x,
     float moved = 0.0f, mv = 0.0f;
     for (int j = 0; j < n_v; ++j) { float e = length(y[j].p.xyz - x[j].p.xyz); mv = fmax(mv, e); if (e > 1e-6f) moved += 1.0f; }
     out[1] = (float4)((float)ps.changed, mv, moved, 0.0f);
+    if (!(vy.f > 0.0f)) { out[0].x = 2.0f; return; }  /* a possible path with C = 0 (a = 0) */
     PerturbState py_s;
     py_s.index = lens_new_suitable(y, n_v);
     if (py_s.index != ps.index) { out[0].x = -2.0f; return; }
