@@ -21,7 +21,7 @@ from pyrender_pmc.integrators.pmc import PMCSettings
 from pyrender_pmc.program import get_program
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from test_pmc_lens import (DEFINES, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_SPECULAR, _buf, _final_chi2, _path_buf,
+from test_pmc_lens import (CLIGHT, DEFINES, LE, camera_rays, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_SPECULAR, _buf, _final_chi2, _path_buf,
                            _reverse_probe, caustic_exact_samples, exact_samples, floor_scene, mirror_scene,
                            run_chains, seed_paths, set_camera_vertex, set_vertex)
 
@@ -174,28 +174,105 @@ def run_floor_chains(ctx, defines=None, P=100_000):
     return u, final, u2, p.stats, res
 
 
-def run_mirror_chains(ctx, defines=None, P=100_000):
+# a tilted planar mirror: the chain's generalised geometry and the link edge's differ by a factor that varies
+# over the image (for a mirror parallel to the light it is a constant, and a missing Jacobian would go unseen)
+TILT_C = np.array([0.0, 3.0, 0.5])
+TILT_N = np.array([0.45, -1.0, 0.0]) / np.linalg.norm([0.45, -1.0, 0.0])  # faces down (and tilted)
+TILT_E1 = np.cross(TILT_N, [0.0, 0.0, 1.0]); TILT_E1 /= np.linalg.norm(TILT_E1)
+TILT_E2 = np.cross(TILT_N, TILT_E1)
+TILT_H = 2.0
+
+
+def tilted_quad():
+    q = [TILT_C + TILT_H * (a * TILT_E1 + b * TILT_E2) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    if np.dot(np.cross(q[1] - q[0], q[2] - q[0]), TILT_N) < 0:
+        q = q[::-1]
+    return np.array(q)
+
+
+def tilted_scene(res):
+    return pp.load_scene({
+        "camera": {"origin": [0.0, 2.0, -4.0], "target": [0.0, 0.0, 0.5], "fov": 40, "resolution": [res, res]},
+        "materials": {"floor": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}, "k": {"type": "null"},
+                      "mirror": {"type": "mirror", "reflectance": [0.9, 0.9, 0.9]}},
+        "shapes": [{"type": "quad", "material": "floor",
+                    "vertices": [[-50, 0, -50], [-50, 0, 50], [50, 0, 50], [50, 0, -50]]},
+                   {"type": "quad", "material": "mirror", "vertices": tilted_quad().tolist()},
+                   {"type": "quad", "material": "k", "emission": [LE] * 3, "vertices": CLIGHT.tolist()}],
+        "integrator": {"max_segments": 3},
+    })
+
+
+def tilted_target(cam, u, y):
+    """C(u, y) for camera -> floor x1 -> tilted mirror m -> light point y: rho/pi |cos_1| 0.9 |cos_y| / L^2 Le,
+    L the unfolded length x1 -> mirror image of y"""
+    o, d = camera_rays(cam, u)
+    t = -o[1] / d[:, 1]
+    x1 = o[None] + t[:, None] * d
+    ystar = y - 2 * ((y - TILT_C) @ TILT_N)[:, None] * TILT_N[None]
+    w = ystar - x1
+    L2 = np.sum(w * w, axis=1)
+    w /= np.sqrt(L2)[:, None]
+    s = ((TILT_C - x1) @ TILT_N) / (w @ TILT_N)
+    m = x1 + s[:, None] * w
+    on_mirror = (np.abs((m - TILT_C) @ TILT_E1) <= TILT_H) & (np.abs((m - TILT_C) @ TILT_E2) <= TILT_H) & (s > 0)
+    w2 = y - m
+    w2 /= np.linalg.norm(w2, axis=1, keepdims=True)
+    s1 = (1.0 - x1[:, 1]) / w[:, 1]
+    b = x1 + s1[:, None] * w
+    blocked = (s1 < s) & (np.abs(b[:, 0]) <= 0.25) & (np.abs(b[:, 2]) <= 0.25)
+    s2 = (1.0 - o[1]) / d[:, 1]
+    bc = o[None] + s2[:, None] * d
+    hidden = (s2 > 0) & (s2 < t) & (np.abs(bc[:, 0]) <= 0.25) & (np.abs(bc[:, 2]) <= 0.25)
+    ok = (t > 0) & (w[:, 1] > 0) & (w2[:, 1] < 0) & (m[:, 1] > 1.0) & on_mirror & ~blocked & ~hidden
+    c = 0.5 / np.pi * np.abs(w[:, 1]) * 0.9 * np.abs(w2[:, 1]) / L2 * LE
+    return np.where(ok, c, 0.0), x1, m
+
+
+def tilted_exact_samples(cam, n, rng, res):
+    def draw(k):
+        u = rng.uniform(0, res, (k, 2))
+        y = CLIGHT[0] + rng.uniform(0, 1, (k, 1)) * (CLIGHT[1] - CLIGHT[0]) + rng.uniform(0, 1, (k, 1)) * (CLIGHT[3] - CLIGHT[0])
+        return u, y
+    u0, y0 = draw(400000)
+    cmax = 1.2 * tilted_target(cam, u0, y0)[0].max()
+    out = [[], [], [], []]
+    got = 0
+    while got < n:
+        u, y = draw(400000)
+        c, x1, m = tilted_target(cam, u, y)
+        assert c.max() < cmax
+        acc = rng.uniform(0, cmax, c.size) < c
+        for lst, arr in zip(out, (u, y, x1, m)):
+            lst.append(arr[acc])
+        got += int(acc.sum())
+    return [np.concatenate(a)[:n] for a in out]
+
+
+def run_mirror_chains(ctx, defines=None, P=100_000, tilted=True, launches=4):
     res = 32
-    sc = mirror_scene(res)
+    sc = tilted_scene(res) if tilted else mirror_scene(res)
+    sampler = tilted_exact_samples if tilted else caustic_exact_samples
     ds = DeviceScene(sc, ctx)
     cam = camera_record(sc)[0]
     rng = np.random.default_rng(47)
-    u, y, x1, m = caustic_exact_samples(cam, P, rng, res)
+    u, y, x1, m = sampler(cam, P, rng, res)
     v = np.zeros((P, 4), layout.PATH_VERTEX)
     set_camera_vertex(v, cam, u)
     set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
-    set_vertex(v, 2, m, (0, -1, 0), VTX_SPECULAR, sc.material_index("mirror"), prim=2)
+    set_vertex(v, 2, m, TILT_N if tilted else (0, -1, 0), VTX_SPECULAR, sc.material_index("mirror"), prim=2)
     set_vertex(v, 3, y, (0, 1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=4, light=0)
-    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), lens="new",
-                                                    adapt_alpha="off"), seed=53, defines=defines)
-    u2 = caustic_exact_samples(cam, 4 * P, rng, res)[0]
+    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(4.0, 12.0), lens="new",
+                                                    adapt_alpha="off"), seed=53, defines=defines, launches=launches)
+    u2 = sampler(cam, 4 * P, rng, res)[0]
     return u, final, u2, p.stats, res
 
 
-SCENES = {"floor": run_floor_chains, "mirror": run_mirror_chains}
+SCENES = {"floor": run_floor_chains, "tilted_mirror": run_mirror_chains}
+DEFECT = {"floor": "PMC_TEST_DROP_LINK_DISTANCE", "tilted_mirror": "PMC_TEST_DROP_LENS_NEW_JACOBIAN"}
 
 
-@pytest.mark.parametrize("scene", ["floor", "mirror"])
+@pytest.mark.parametrize("scene", ["floor", "tilted_mirror"])
 def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
     u, final, u2, st, res = SCENES[scene](ctx)
     assert st["lens_new_tried"] == st["mutations_tried"]  # every path was moved by the new perturbation
@@ -207,8 +284,8 @@ def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
     assert p > 1e-3, f"{scene}: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
 
 
-@pytest.mark.parametrize("scene", ["floor", "mirror"])
+@pytest.mark.parametrize("scene", ["floor", "tilted_mirror"])
 def test_lens_new_invariance_check_detects_a_wrong_link_geometry(ctx, scene):
-    u, final, u2, st, res = SCENES[scene](ctx, defines={"PMC_TEST_DROP_LENS_NEW_JACOBIAN": 1})
+    u, final, u2, st, res = SCENES[scene](ctx, defines={DEFECT[scene]: 1})
     chi2, p, cells = _final_chi2(u, final, u2, res)
     assert p < 1e-6, f"{scene}: a wrong link geometry was not detected: chi2 {chi2:.1f} over {cells} cells"

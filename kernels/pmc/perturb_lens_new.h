@@ -70,10 +70,28 @@ inline float lens_new_links(const __global PathVertex *a, const __global PathVer
         if (i >= n - 1) return g;
         PathVertex far = (i + 1 < split) ? a[i + 1] : b[i + 1];
         float3 p = (i < split ? a[i] : b[i]).p.xyz;
-#ifndef PMC_TEST_DROP_LENS_NEW_JACOBIAN
-        g *= edge_geometry(p, &far);
-#else
+#if defined(PMC_TEST_DROP_LINK_DISTANCE)
         g *= fabs(dot(far.ng.xyz, normalize(far.p.xyz - p)));  /* deliberately wrong (no 1/d^2), tests only */
+#elif defined(PMC_TEST_DROP_LENS_NEW_JACOBIAN)
+        /* deliberately wrong, tests only: the pitfall of reusing C's own factor (exact for planar mirrors:
+         * |cos_g at the chain's end| / unfolded length^2) for a link into a held specular vertex, i.e.
+         * C without the Jacobian dA(chain end) / dA(held vertex) */
+        if (far.flags & VTX_SPECULAR) {
+            float len = length(far.p.xyz - p);
+            int k = i + 1;
+            PathVertex cur = far, nxt;
+            for (;;) {
+                nxt = (k + 1 < split) ? a[k + 1] : b[k + 1];
+                len += length(nxt.p.xyz - cur.p.xyz);
+                if (!(nxt.flags & VTX_SPECULAR) || k + 1 >= n - 1) break;
+                cur = nxt; ++k;
+            }
+            g *= fabs(dot(nxt.ng.xyz, normalize(nxt.p.xyz - cur.p.xyz))) / (len * len);
+        } else {
+            g *= edge_geometry(p, &far);
+        }
+#else
+        g *= edge_geometry(p, &far);
 #endif
         if (!(far.flags & VTX_SPECULAR)) return g;
         i += 2;
