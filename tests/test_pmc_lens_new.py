@@ -5,10 +5,14 @@
     density sum_c alpha_c [r <= d_c] / (pi d_c^2) (chi^2 over r^2 x angle cells);
 (b) the reverse move (back to the old raster point) returns the original path, every vertex, to 1e-4 of
     the scene scale, for every path form the box's seeds hold (E L, E D L, E D D L, E S S D L, E D S S L, ...);
-(c) chains started from exact samples of C in analytic scenes (floor + small light: E D L; floor + planar
-    mirror + small light: the caustic E D S L, whose mirror point is held and whose light point is new)
-    keep C's distribution (chi^2 on the final pixel histogram), and the same check with the link-edge
-    geometry altered (-D PMC_TEST_DROP_LENS_NEW_JACOBIAN) fails.
+(c) chains started from exact samples of C in analytic scenes (floor + small light: E D L; floor + tilted
+    planar mirror + small light: the caustic E D S L, whose mirror point is held and whose light point is
+    new) keep C's distribution (chi^2 on the final pixel histogram); the same check with the link edge's
+    1/d^2 dropped (-D PMC_TEST_DROP_LINK_DISTANCE) fails on the floor scene;
+(c') on the tilted mirror, the kernel's acceptance ratio equals C(y) J(y) / (C(x) J(x)) with C analytic and
+    J = dA(light point)/dA(mirror point) by finite differences (the derivation's claim, checked
+    independently), and with the Jacobian dropped (-D PMC_TEST_DROP_LENS_NEW_JACOBIAN: C's own chain factor
+    reused, the pitfall) that check fails.
 """
 import numpy as np
 import pyopencl as cl
@@ -284,8 +288,82 @@ def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
     assert p > 1e-3, f"{scene}: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
 
 
-@pytest.mark.parametrize("scene", ["floor", "tilted_mirror"])
+# the tilted mirror's missing Jacobian moves the final histogram by only a few % in 100 mutations (p ~ 0.1):
+# it is caught by the direct ratio check below instead
+@pytest.mark.parametrize("scene", ["floor"])
 def test_lens_new_invariance_check_detects_a_wrong_link_geometry(ctx, scene):
     u, final, u2, st, res = SCENES[scene](ctx, defines={DEFECT[scene]: 1})
     chi2, p, cells = _final_chi2(u, final, u2, res)
     assert p < 1e-6, f"{scene}: a wrong link geometry was not detected: chi2 {chi2:.1f} over {cells} cells"
+
+
+# ---- (c') the acceptance ratio against an independent computation of the Jacobian ----------------------
+
+def _tilted_jacobian(x1, m):
+    """dA(light point) / dA(mirror point) at fixed x1, by central finite differences of the mirror map"""
+    def light_point(mm):
+        w = mm - x1
+        w /= np.linalg.norm(w, axis=-1, keepdims=True)
+        r = w - 2 * (w @ TILT_N)[..., None] * TILT_N
+        t = (1.0 - mm[..., 1]) / r[..., 1]
+        return mm + t[..., None] * r
+    h = 1e-4
+    da = (light_point(m + h * TILT_E1) - light_point(m - h * TILT_E1)) / (2 * h)
+    db = (light_point(m + h * TILT_E2) - light_point(m - h * TILT_E2)) / (2 * h)
+    return np.linalg.norm(np.cross(da, db), axis=-1)
+
+
+def lens_new_ratios_vs_fd(ctx, defines=None, n=4096):
+    """kernel's f_y / f_x for proposals from tilted-mirror caustic paths E D S L, and the ratio of
+    C(u, y) dA(y)/dA(m) (the target in coordinates (u, mirror point), Jacobian by finite differences)"""
+    res = 32
+    sc = tilted_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(61)
+    u, y, x1, m = tilted_exact_samples(cam, 8, rng, res)
+    prg = get_program(ctx, "testing/pmc_probe.cl", {**DEFINES, **(defines or {})})
+    cdf = np.array([0.5, 1.0], np.float32)
+    rb, cb = _buf(ctx, np.array([1.0, 3.0], np.float32)), _buf(ctx, cdf)
+    scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, n * MAXV * layout.PATH_VERTEX.itemsize)
+    kern, ref = [], []
+    for k in range(len(u)):
+        v = np.zeros((1, 4), layout.PATH_VERTEX)
+        set_camera_vertex(v, cam, u[k:k + 1])
+        set_vertex(v, 1, x1[k:k + 1], (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+        set_vertex(v, 2, m[k:k + 1], TILT_N, VTX_SPECULAR, sc.material_index("mirror"), prim=2)
+        set_vertex(v, 3, y[k:k + 1], (0, 1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=4, light=0)
+        xb = _path_buf(ctx, v[0])
+        ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, n * 32)
+        prg.probe_lens_new_proposals(ctx.queue, (n,), None, *ds.args(), np.uint32(5 + k), xb, np.float32(u[k, 0]),
+                                     np.float32(u[k, 1]), np.int32(4), rb, cb, np.int32(2), np.int32(n), scratch, ob)
+        out = np.empty((n, 2, 4), np.float32)
+        cl.enqueue_copy(ctx.queue, out, ob)
+        ys = np.empty((n, MAXV), layout.PATH_VERTEX)
+        cl.enqueue_copy(ctx.queue, ys, scratch)
+        ok = (out[:, 0, 3] == 1) & (out[:, 1, 2] > 0)
+        assert ok.sum() > 100
+        assert np.abs(ys[ok, 2]["p"][:, :3] - m[k]).max() < 1e-5  # the mirror point is held
+        uy = u[k] + out[ok, 0, :2].astype(np.float64)
+        ly = ys[ok, 3]["p"][:, :3].astype(np.float64)
+        x1y = ys[ok, 1]["p"][:, :3].astype(np.float64)
+        cy, _, my = tilted_target(cam, uy, ly)
+        cx, _, _ = tilted_target(cam, u[k:k + 1], y[k:k + 1])
+        assert np.abs(my - m[k]).max() < 1e-3  # the analytic mirror point of the new path is the held one
+        jy = _tilted_jacobian(x1y, my)
+        jx = _tilted_jacobian(x1[k:k + 1], m[k:k + 1])
+        kern.append(out[ok, 1, 2].astype(np.float64))
+        ref.append(cy * jy / (cx * jx))
+    return np.concatenate(kern), np.concatenate(ref)
+
+
+def test_lens_new_ratio_matches_target_with_fd_jacobian(ctx):
+    kern, ref = lens_new_ratios_vs_fd(ctx)
+    assert np.all(ref > 0)
+    np.testing.assert_allclose(kern, ref, rtol=2e-3)
+    assert np.std(np.log(ref)) > 0.01  # the ratios vary: the check has teeth
+
+
+def test_lens_new_ratio_check_detects_a_missing_jacobian(ctx):
+    kern, ref = lens_new_ratios_vs_fd(ctx, defines={"PMC_TEST_DROP_LENS_NEW_JACOBIAN": 1})
+    assert np.max(np.abs(kern / ref - 1)) > 1e-2
