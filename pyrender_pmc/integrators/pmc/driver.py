@@ -80,7 +80,7 @@ class PMCERE:
         self.exact = True
         n_slots = K.PERTURB_COUNT_SLOTS
         self.pert = np.zeros((n_slots, 5))      # tried, valid, sum a, displacement x a, energy
-        self.cls = {b: np.zeros(4) for b in CLASS_BITS + [0]}  # mutations, sum a, energy deposited, chains
+        self.cls = {b: np.zeros(6) for b in CLASS_BITS + [0]}  # mutations, sum a, energy, chains, valid, displacement x a
         self.stats = {"seeds_traced": 0, "seeds_started": 0, "seeds_flushed": 0, "chains": 0,
                       "mutations_tried": 0, "mutations_accepted": 0.0, "energy_seeded": 0.0,
                       "energy_deposited": 0.0, "energy_flushed": 0.0, "energy_split": 0.0,
@@ -241,7 +241,7 @@ class PMCERE:
         for b in self.cls:
             sel = pcl == b
             if np.any(sel):
-                self.cls[b] += [ms[sel, 0].sum(), ms[sel, 1].sum(), dep[sel].sum(), 0]
+                self.cls[b] += [ms[sel, 0].sum(), ms[sel, 1].sum(), dep[sel].sum(), 0, ms[sel, 3].sum(), ms2[sel, 0].sum()]
         self.stats["mutations_tried"] += int(ms[:, 0].sum())
         self.stats["mutations_accepted"] += float(ms[:, 1].sum())
         self.stats["seconds"]["mutation"] += time.perf_counter() - t0
@@ -269,7 +269,7 @@ class PMCERE:
         np.add.at(self.seed_deposited, seeds, dep)
         np.add.at(self.seed_done, seeds, 1)
         for b, c in zip(*np.unique(m["path_class"][slots], return_counts=True)):
-            self.cls.setdefault(int(b), np.zeros(4))[3] += c
+            self.cls.setdefault(int(b), np.zeros(6))[3] += c
         self.stats["energy_deposited"] += float(dep.sum())
         m["alive"][slots] = 0
         m["deposited"][slots] = 0.0
@@ -413,7 +413,9 @@ class PMCERE:
         for name in ("lens", "caustic", "lens_new"):
             s.setdefault(f"{name}_tried", 0)
             s.setdefault(f"{name}_accepted", 0.0)
-        s["path_classes"] = {CLASS_NAMES.get(b, "none"): {"mutations": int(v[0]), "accepted": float(v[1]),
+        s["path_classes"] = {CLASS_NAMES.get(b, "none"): {"mutations": int(v[0]), "valid": int(v[4]),
+                                                          "accepted": float(v[1]),
+                                                          "mean_displacement_px": float(v[5] / v[1]) if v[1] > 0 else 0.0,
                                                           "energy_deposited": float(v[2]), "chains": int(v[3])}
                              for b, v in self.cls.items() if v.any()}
         total_dep = self.pert[:, 4].sum()

@@ -1,0 +1,77 @@
+"""Success statistics of the lens choices: Veach's lens + caustics perturbations (lens="veach") vs the paper's
+new lens perturbation (lens="new", kernels/pmc/perturb_lens_new.h), per perturbation and per path class, and
+the mutation rate.
+
+    python benchmarks/bench_lens.py [--device D] [--seconds 20] [--scenes cornell-box dragon]
+
+Each (scene, lens) pair renders pmc-er-e for about --seconds with the same seed and settings; the numbers are
+the driver's own statistics (stats["perturbations"], stats["path_classes"]). valid = proposals that gave a
+possible path; acc = sum of acceptance probabilities / proposals; disp = mean image-plane displacement of
+accepted moves (a-weighted, pixels); mutations/s = proposals / seconds spent in the mutation kernel.
+"""
+import argparse
+import datetime
+import os
+import time
+from pathlib import Path
+
+import pyrender_pmc as pp
+from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
+from pyrender_pmc.scene.device import DeviceScene
+
+REPO = Path(__file__).resolve().parents[1]
+SCENES = {"cornell-box": (REPO / "scenes/cornell-box/cornell-box.json", (128, 128)),
+          "dragon": (REPO / "scenes/dragon/dragon.json", (160, 120))}
+
+
+def run(ds, lens, seconds):
+    p = PMCERE(ds, PMCSettings(population=5000, mutations=20, lens=lens), seed=2)
+    p.run(deadline=time.perf_counter() + seconds)
+    return p.stats
+
+
+def rows(stats):
+    for name, d in stats["perturbations"].items():
+        t = max(d["tried"], 1)
+        yield f"perturbation {name}", d["tried"], d["valid"] / t, d["accepted"] / t, d["mean_displacement_px"]
+    for name, d in stats["path_classes"].items():
+        t = max(d["mutations"], 1)
+        yield f"class {name}", d["mutations"], d["valid"] / t, d["accepted"] / t, d["mean_displacement_px"]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--scenes", nargs="*", default=["cornell-box", "dragon"])
+    a = ap.parse_args()
+    ctx = pp.get_context(a.device)
+    print(f"device: {ctx.info.label}")
+    print(f"date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, load {os.getloadavg()[0]:.1f}")
+    print(f"command: python benchmarks/bench_lens.py --seconds {a.seconds:g} --scenes {' '.join(a.scenes)}")
+    for name in a.scenes:
+        path, res = SCENES[name]
+        if not path.exists():
+            print(f"skip {name}: {path} missing")
+            continue
+        try:
+            ds = DeviceScene(pp.load_scene(path), ctx, resolution=res)
+        except pp.SceneError as e:
+            print(f"skip {name}: {e}")
+            continue
+        PMCERE(ds, PMCSettings(population=500, mutations=4), seed=1).run(deadline=time.perf_counter() + 1)  # build kernels
+        print(f"\n### {name} {res[0]}x{res[1]}\n")
+        print("| lens | row | proposals | valid | acc | disp px |")
+        print("|---|---|---|---|---|---|")
+        for lens in ("veach", "new"):
+            st = run(ds, lens, a.seconds)
+            for r in rows(st):
+                print(f"| {lens} | {r[0]} | {r[1]} | {r[2]:.1%} | {r[3]:.1%} | {r[4]:.2f} |")
+            rate = st["mutations_tried"] / max(st["seconds"]["mutation"], 1e-9)
+            print(f"| {lens} | **all**: mutations/s {rate:.3g}, not perturbable {st['not_perturbable']} "
+                  f"({st['unmovable_mutation_share']:.1%} of proposals) | {st['mutations_tried']} | | "
+                  f"{st['mutations_accepted'] / max(st['mutations_tried'], 1):.1%} | |")
+
+
+if __name__ == "__main__":
+    main()
