@@ -133,8 +133,8 @@ def test_statistics_and_alpha(cbox):
 def test_bad_options(cbox):
     with pytest.raises(PyrenderPMCError, match="unknown option"):
         pp.render(cbox, method="pmc-er-e", populaton=10)
-    with pytest.raises(PyrenderPMCError, match="not implemented"):
-        pp.render(cbox, method="pmc-er-e", lens="new")
+    with pytest.raises(PyrenderPMCError, match="lens"):
+        pp.render(cbox, method="pmc-er-e", lens="newest")
     with pytest.raises(PyrenderPMCError, match="eliminate"):
         pp.render(cbox, method="pmc-er-e", eliminate=1.5)
     with pytest.raises(PyrenderPMCError, match="unknown option"):

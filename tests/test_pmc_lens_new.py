@@ -367,3 +367,10 @@ def test_lens_new_ratio_matches_target_with_fd_jacobian(ctx):
 def test_lens_new_ratio_check_detects_a_missing_jacobian(ctx):
     kern, ref = lens_new_ratios_vs_fd(ctx, defines={"PMC_TEST_DROP_LENS_NEW_JACOBIAN": 1})
     assert np.max(np.abs(kern / ref - 1)) > 1e-2
+
+
+# ---- (d) the Cornell box with lens="new" against the path-traced reference ------------------------------
+
+def test_cornell_box_agrees_with_new_lens(cbox_path):
+    from test_pmc import _agreement_images, _assert_agrees
+    _assert_agrees(*_agreement_images(pp.load_scene(cbox_path), lens="new"))
