@@ -24,8 +24,9 @@ SCENES = {"cornell-box": (REPO / "scenes/cornell-box/cornell-box.json", (128, 12
           "dragon": (REPO / "scenes/dragon/dragon.json", (160, 120))}
 
 
-def run(ds, lens, seconds):
-    p = PMCERE(ds, PMCSettings(population=5000, mutations=20, lens=lens), seed=2)
+def run(ds, lens, seconds, radii=None):
+    extra = {"radii": tuple(radii)} if radii else {}
+    p = PMCERE(ds, PMCSettings(population=5000, mutations=20, lens=lens, **extra), seed=2)
     p.run(deadline=time.perf_counter() + seconds)
     return p.stats
 
@@ -44,11 +45,14 @@ def main():
     ap.add_argument("--device", default=None)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--scenes", nargs="*", default=["cornell-box", "dragon"])
+    ap.add_argument("--new-radii", nargs="*", type=float, default=None,
+                    help="radii for lens='new' only (default: the same as Veach's, the settings' default)")
     a = ap.parse_args()
     ctx = pp.get_context(a.device)
     print(f"device: {ctx.info.label}")
     print(f"date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, load {os.getloadavg()[0]:.1f}")
-    print(f"command: python benchmarks/bench_lens.py --seconds {a.seconds:g} --scenes {' '.join(a.scenes)}")
+    print(f"command: python benchmarks/bench_lens.py --seconds {a.seconds:g} --scenes {' '.join(a.scenes)}"
+          + (f" --new-radii {' '.join(f'{r:g}' for r in a.new_radii)}" if a.new_radii else ""))
     for name in a.scenes:
         path, res = SCENES[name]
         if not path.exists():
@@ -64,7 +68,7 @@ def main():
         print("| lens | row | proposals | valid | acc | disp px |")
         print("|---|---|---|---|---|---|")
         for lens in ("veach", "new"):
-            st = run(ds, lens, a.seconds)
+            st = run(ds, lens, a.seconds, a.new_radii if lens == "new" else None)
             for r in rows(st):
                 print(f"| {lens} | {r[0]} | {r[1]} | {r[2]:.1%} | {r[3]:.1%} | {r[4]:.2f} |")
             rate = st["mutations_tried"] / max(st["seconds"]["mutation"], 1e-9)
