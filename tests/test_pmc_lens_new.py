@@ -372,5 +372,10 @@ def test_lens_new_ratio_check_detects_a_missing_jacobian(ctx):
 # ---- (d) the Cornell box with lens="new" against the path-traced reference ------------------------------
 
 def test_cornell_box_agrees_with_new_lens(cbox_path):
+    """lens="new" on the Cornell box (12 seeds x S = 36 at 32², like the baseline's agreement test): agrees
+    with the path-traced reference, and the same images reject a reference 2 % darker or brighter."""
     from test_pmc import _agreement_images, _assert_agrees
-    _assert_agrees(*_agreement_images(pp.load_scene(cbox_path), lens="new"))
+    from pyrender_pmc.testing.agreement import power
+    imgs, ref = _agreement_images(pp.load_scene(cbox_path), seeds=12, S=36, lens="new")
+    _assert_agrees(imgs, ref)
+    assert power(imgs, ref, 0.98) and power(imgs, ref, 1.02)
