@@ -10,10 +10,25 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+def _clean_source_copy(dst: Path) -> Path:
+    """The tree as a clone would have it (tracked and untracked-but-not-ignored files): setuptools reuses a
+    stale build/ folder in the working tree, which would put deleted kernels into the wheel."""
+    import shutil
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO, capture_output=True,
+                           text=True, check=True).stdout.split()
+    for f in files:
+        src = REPO / f
+        if src.is_file():
+            (dst / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst / f)
+    return dst
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):
     out = tmp_path_factory.mktemp("wheel")
-    p = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(REPO)],
+    src = _clean_source_copy(tmp_path_factory.mktemp("src"))
+    p = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(src)],
                        capture_output=True, text=True)
     if p.returncode != 0:
         pytest.fail(f"pip wheel failed:\n{p.stdout}\n{p.stderr}")
