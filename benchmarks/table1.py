@@ -49,9 +49,12 @@ make_reference.py command. ``--quick`` keeps such rows (status ``ok (reference n
 numbers) and, for a scene without a stored reference, renders a quick PT reference on the fly and says so.
 
 Curves (Err versus time, for report.py): the first seed of each method is also rendered at the
-``--curve-fractions`` of its budget (equal time: fractions of ``--seconds``; equal work: time budgets that are
-fractions of that method's measured time in its main run); each point is an independent render with the
-same seed at a smaller budget, plotted at its own measured Time.
+``--curve-fractions`` of its budget (equal time: fractions of ``--seconds``; equal work: fractions of the work,
+i.e. PT's spp and the PMC methods' S, or their n_uniform when S = 1); each point is an independent render
+with the same seed at a smaller budget, plotted at its own measured Time.
+
+Before a method's timed runs, one cheap warm-up render with the same kernels (1 spp / S = 1 with a 1-spp
+pre-pass) pays the first launches' compilation; its seconds are recorded, not counted.
 
 Outputs under ``--out`` (default benchmarks/out/table1): ``table1.json`` (every option, seed, device, date,
 command, commit, per-seed values, the render kwargs of each run), ``table1.md``, ``images/MODE/SCENE/
@@ -211,19 +214,45 @@ def method_options(method: str, st: dict) -> dict:
     return o
 
 
-def render_kwargs(method: str, mode: str, st: dict, seed: int, budget: float | None = None) -> dict:
-    """The exact keyword arguments of pyrender_pmc.render for one run (recorded in the JSON)."""
+def render_kwargs(method: str, mode: str, st: dict, seed: int, fraction: float = 1.0) -> dict:
+    """The exact keyword arguments of pyrender_pmc.render for one run (recorded in the JSON). ``fraction`` < 1:
+    a curve point with that fraction of the budget (equal time: of --seconds; equal work: of the work, i.e.
+    PT's spp, and the PMC methods' S when S > 1, else their n_uniform (and N_variance/N_caustics); the
+    pre-pass stays)."""
     kw = dict(method="pt" if method == "PT" else "pmc-er-e", resolution=list(st["resolution"]), seed=int(seed))
     kw.update(method_options(method, st))
-    if mode == "equal-time" or budget is not None:
-        kw["time"] = float(budget if budget is not None else st["seconds"])
+    if mode == "equal-time":
+        kw["time"] = float(st["seconds"] * fraction)
     elif method == "PT":
-        kw["spp"] = st["pt_spp_equal_work"]
+        kw["spp"] = max(1, int(round(st["pt_spp_equal_work"] * fraction)))
     else:
         kw["S"] = st["S"]
+        if fraction != 1.0:
+            if st["S"] > 1:
+                kw["S"] = max(1, int(round(st["S"] * fraction)))
+            else:
+                kw["n_uniform"] = max(1, int(round(st["n_uniform"] * fraction)))
+                for k in ("n_variance", "n_caustics"):
+                    if k in kw:
+                        kw[k] = max(1, int(round(kw[k] * fraction)))
         if st["T"] is not None:
             kw["T"] = int(st["T"])
     return kw
+
+
+def warmup_kwargs(kw: dict) -> dict:
+    """A cheap render with the same kernels (first launches compile / page in: not part of any Time)."""
+    w = dict(kw)
+    w.pop("time", None)
+    if w["method"] == "pt":
+        w["spp"] = 1
+    else:
+        w.update(S=1, spp_estimate=1, n_uniform=1)
+        w.pop("T", None)
+        for k in ("n_variance", "n_caustics"):
+            if k in w:
+                w[k] = min(w[k], 16)
+    return w
 
 
 def probe_not_implemented(kw: dict):
@@ -435,6 +464,12 @@ def run_scene(scene_name, mode, st, seeds, methods, out: Path, args, ref, scene,
         if row["status"] != STATUS_OK:
             rows.append(row)
             continue
+        t0 = time.perf_counter()
+        try:
+            do_render(scene, warmup_kwargs(kw0), device=args.device)
+        except Exception:  # noqa: BLE001 - the timed run reports it
+            pass
+        row["warmup_seconds"] = time.perf_counter() - t0
         for seed in seeds:
             kw = render_kwargs(method, mode, st, seed)
             rec = run_one(scene, scene_name, scene_file, method, mode, kw, seed, out, args, ref, crop, log)
@@ -447,10 +482,8 @@ def run_scene(scene_name, mode, st, seeds, methods, out: Path, args, ref, scene,
             row["runs"].append(rec)
         if row["status"] == STATUS_OK and row["runs"]:
             # Err-versus-time curve: the first seed at smaller budgets
-            base = row["runs"][0]
             for f in args.curve_fractions:
-                budget = f * (st["seconds"] if mode == "equal-time" else base["time"])
-                kw = render_kwargs(method, mode, st, seeds[0], budget=budget)
+                kw = render_kwargs(method, mode, st, seeds[0], fraction=f)
                 rec = run_one(scene, scene_name, scene_file, method, mode, kw, seeds[0], out, args, ref, crop, log,
                               tag=f"_curve{f:g}")
                 if rec.get("status") in (None, STATUS_OK):
@@ -557,7 +590,8 @@ def markdown(result: dict) -> str:
     L += ["Values are medians over the seeds with the 5–95 % interval of the per-seed values in brackets; Eff "
           "ratios are per-seed paired ratios (seed i against seed i of E / PT). Time: render seconds. "
           "Err: perceptual error (metrics.perceptual_error, display scale from the reference); Eff = "
-          "1/(Time·Err).", ""]
+          "1/(Time·Err). Iter (S, T): S outer iterations reached and T the inner steps of an iteration (smallest–"
+          "largest over the seeds; the final drain's steps not counted); PT: its spp.", ""]
     for sc in result["scenes"]:
         name = sc["scene"]
         L += [f"## {name}", ""]
