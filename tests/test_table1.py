@@ -1,0 +1,134 @@
+"""benchmarks/table1.py --quick end to end (issue 10): every column and file, seeds and options recorded, and
+one recorded run reproduced from the JSON. The unmarked smoke test runs the box only (one seed, equal work,
+< 60 s on 2 cores); the slow one runs the whole --quick pipeline (3 scenes, both modes, 2 seeds, ~1-3 min)."""
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", REPO / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+ROW_KEYS = ("scene", "mode", "method", "status", "options", "runs", "curve", "err", "relmse", "caustic_err",
+            "time", "eff", "eff_ratio_vs_E", "eff_ratio_vs_PT", "caustic_eff_ratio_vs_PT")
+RUN_KEYS = ("seed", "scene_file", "render_kwargs", "time", "err", "relmse", "caustic_err", "eff", "image", "png",
+            "stats_file", "stats", "ref_noise_ok", "ref_noise_err")
+MD_COLUMNS = ("Method", "Iter (S, T)", "N_variance", "N_caustics", "Time (s)", "Err", "relMSE",
+              "caustic-crop Err", "Eff", "Eff / E", "Eff / PT")
+
+
+def check_output(out: Path, scenes, modes, n_seeds):
+    res = json.loads((out / "table1.json").read_text())
+    meta = res["meta"]
+    for k in ("command", "commit", "date", "device", "seeds", "modes", "args", "quick"):
+        assert k in meta, k
+    assert len(meta["seeds"]) == n_seeds and meta["quick"] is True
+    md = (out / "table1.md").read_text()
+    header = [ln for ln in md.splitlines() if ln.startswith("| Method |")]
+    assert header, md
+    for col in MD_COLUMNS:
+        assert f"| {col} |" in header[0], col
+    for sc in scenes:
+        entry = next(e for e in res["scenes"] if e["scene"] == sc)
+        if entry.get("skipped"):
+            assert "skipped" in md
+            continue
+        st = entry["settings"]
+        for k in ("S", "T", "n_uniform", "n_variance", "n_caustics", "seconds", "pt_spp_equal_work", "pmc"):
+            assert k in st, k
+        for k in ("population", "mutations", "eliminate", "radii", "spp_estimate"):
+            assert k in st["pmc"], k
+        assert (out / entry["reference_exr"]).exists() and (out / entry["reference_png"]).exists()
+        for mode in modes:
+            rows = {r["method"]: r for r in res["rows"] if r["scene"] == sc and r["mode"] == mode}
+            assert set(rows) == {"PT", "E", "+Lens", "+Reg", "+Lens+Reg"}
+            for name, r in rows.items():
+                for k in ROW_KEYS:
+                    assert k in r, (name, k)
+                assert r["status"].startswith("ok") or r["status"] == "not implemented", (name, r["status"],
+                                                                                        r["message"])
+                if r["status"] == "not implemented":
+                    assert "not implemented" in r["message"] and not r["runs"]
+                    continue
+                assert [x["seed"] for x in r["runs"]] == meta["seeds"]
+                for x in r["runs"]:
+                    for k in RUN_KEYS:
+                        assert k in x, (name, k)
+                    assert x["err"] > 0 and x["time"] > 0 and x["eff"] > 0
+                    assert x["render_kwargs"]["seed"] == x["seed"]
+                    for f in (x["image"], x["png"], x["stats_file"]):
+                        assert (out / f).exists(), f
+                assert r["curve"], name
+            assert rows["E"]["eff_ratio_vs_E"]["median"] == pytest.approx(1.0)
+            assert rows["PT"]["eff_ratio_vs_PT"]["median"] == pytest.approx(1.0)
+            assert rows["E"]["eff_ratio_vs_PT"]["n"] == n_seeds
+            assert rows["+Reg"]["options"].get("n_variance") == st["n_variance"]
+            assert rows["+Reg"]["options"].get("regeneration") == "variance+caustics"
+            assert rows["+Lens"]["options"].get("lens") == "new"
+            assert rows["+Lens+Reg"]["options"].get("n_caustics") == st["n_caustics"]
+            if mode == "equal-work":
+                assert rows["PT"]["options"]["spp"] == st["pmc"]["spp_estimate"] + st["S"] * st["n_uniform"]
+                assert rows["E"]["options"]["S"] == st["S"]
+            else:
+                assert rows["PT"]["options"]["time"] == rows["E"]["options"]["time"] == st["seconds"]
+    return res
+
+
+def check_rerun(t1, out: Path, res, scene="cornell-box", method="E"):
+    """The recorded options of an equal-work run reproduce its image (up to float summation order)."""
+    import pyrender_pmc as pp
+    row = next(r for r in res["rows"] if r["scene"] == scene and r["method"] == method and r["mode"] == "equal-work")
+    run = row["runs"][0]
+    again = t1.rerun(run)
+    old = pp.read_image(out / run["image"])[..., :3]
+    new = np.asarray(again.image[..., :3], np.float32)
+    tol = 1e-4 * float(np.abs(old).max()) + 1e-6
+    assert np.abs(new - old).max() <= tol, (np.abs(new - old).max(), tol)
+
+
+def test_table1_quick_smoke(tmp_path):
+    """Box only, one seed, equal work: table, JSON, files, report and a rerun from the recorded options."""
+    t1 = _load("table1")
+    out = tmp_path / "t1"
+    rc = t1.main(["--quick", "--scenes", "cornell-box", "--mode", "equal-work", "--seeds", "1",
+                  "--out", str(out)])
+    assert rc == 0
+    res = check_output(out, ["cornell-box"], ["equal-work"], 1)
+    check_rerun(t1, out, res)
+    rep = _load("report")
+    p = rep.report(out)
+    text = p.read_text()
+    assert "Acceptance and success rates" in text and "β maps and seed counts" in text
+    assert "| E | lens |" in text
+
+
+@pytest.mark.slow
+def test_table1_quick_full(tmp_path):
+    """The whole --quick pipeline as a user runs it (3 scenes, both modes, 2 seeds), then the report."""
+    out = tmp_path / "t1"
+    r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "table1.py"), "--quick", "--mode", "both",
+                        "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    res = check_output(out, ["cornell-box", "dragon", "room"], ["equal-work", "equal-time"], 2)
+    assert "pipeline test" in r.stdout
+    room = next(e for e in res["scenes"] if e["scene"] == "room")
+    if not room.get("skipped") and room["reference"]["kind"] != "stored":
+        assert "on the fly" in room["reference"]["kind"]
+    check_rerun(_load("table1"), out, res, scene="cornell-box", method="PT")
+    r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "report.py"), str(out)], cwd=REPO,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    text = (out / "report.md").read_text()
+    if importlib.util.find_spec("matplotlib") is not None:
+        assert "Err versus time" in text and (out / "report" / "cornell-box_equal-work_err_time.png").exists()
