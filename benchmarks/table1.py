@@ -676,7 +676,7 @@ def parse_args(argv=None):
     ap.add_argument("--device", default=None)
     ap.add_argument("--out", default=str(REPO / "benchmarks" / "out" / "table1"))
     ap.add_argument("--rerun", default=None, metavar="OUT", help="render one recorded run of OUT/table1.json "
-                    "again (with --scene-name, --method-name, --seed) and compare with its saved image")
+                    "again (with --scene-name, --method-name, --seed and --mode) and compare with its saved image")
     ap.add_argument("--scene-name", default=None)
     ap.add_argument("--method-name", default=None)
     ap.add_argument("--seed", type=int, default=None)
@@ -692,7 +692,10 @@ def do_rerun(a):
     out = Path(a.rerun)
     res = json.loads((out / "table1.json").read_text())
     for r in res["rows"]:
-        if r["scene"] == a.scene_name and r["method"] == a.method_name:
+        if r["scene"] == a.scene_name and r["method"] == a.method_name and a.mode in ("both", r["mode"]):
+            if r["mode"] == "equal-time":
+                print("note: an equal-time run depends on the machine's speed (S / spp reached): expect a "
+                      "different image")
             for run in r["runs"]:
                 if a.seed is None or run["seed"] == a.seed:
                     again = rerun(run, device=a.device)
