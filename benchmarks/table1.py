@@ -495,9 +495,13 @@ def run_scene(scene_name, mode, st, seeds, methods, out: Path, args, ref, scene,
                 msg = noisy[0]["ref_noise_message"]
                 if ref_desc["kind"] == "stored" and not args.quick:
                     cmd = make_reference_command(scene_name, scene_file, st["resolution"])
-                    row.update(status="refused: reference too noisy",
-                               message=f"{msg} (e.g. `{cmd.replace('--pixel-rse 0.005 --max-hours 8', '')}"
-                                       f"--resume --spp N` on the stored reference, or a new one: `{cmd}`)")
+                    stem = Path(ref_desc.get("path", "")).with_suffix("")
+                    if stem.parent.name == "references" and stem.parent.parent.name == "benchmarks":
+                        more = (f"continue the stored one: `python benchmarks/make_reference.py {scene_file} "
+                                f"--name {stem.name} --resume --spp N`, or make a new one: `{cmd}`")
+                    else:
+                        more = f"make a benchmark reference: `{cmd}`"
+                    row.update(status="refused: reference too noisy", message=f"{msg} — {more}")
                 else:
                     row.update(status="ok (reference noisy: pipeline test only)", message=msg)
         rows.append(row)

@@ -1,6 +1,7 @@
 """benchmarks/table1.py --quick end to end (issue 10): every column and file, seeds and options recorded, and
-one recorded run reproduced from the JSON. The unmarked smoke test runs the box only (one seed, equal work,
-< 60 s on 2 cores); the slow one runs the whole --quick pipeline (3 scenes, both modes, 2 seeds, ~1-3 min)."""
+one recorded run reproduced from the JSON. The smoke test runs the box only (one seed, equal work, ~15 s on
+2 cores); the full one runs the whole --quick pipeline as CI should (3 scenes, both modes, 2 seeds: 94 s on 2
+shared cores at load 6; mark it slow if CI time gets tight)."""
 import importlib.util
 import json
 import subprocess
@@ -113,7 +114,6 @@ def test_table1_quick_smoke(tmp_path):
     assert "| E | lens |" in text
 
 
-@pytest.mark.slow
 def test_table1_quick_full(tmp_path):
     """The whole --quick pipeline as a user runs it (3 scenes, both modes, 2 seeds), then the report."""
     out = tmp_path / "t1"
