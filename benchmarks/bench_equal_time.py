@@ -41,6 +41,7 @@ CONFIGS = {
     "E (pmc-er-e default: schedule roulette, emitter split)": dict(method="pmc-er-e"),
     "E, acceptance roulette": dict(method="pmc-er-e", elimination="acceptance"),
     "E, all paths (paper: no split)": dict(method="pmc-er-e", pt_classes=()),
+    "+Lens (lens=new)": dict(method="pmc-er-e", lens="new"),
 }
 
 
