@@ -46,6 +46,9 @@ typedef struct {
     /* signature of the path so far */
     int nonspec;                 /* non-specular vertices among x1 .. x_seg */
     int v1_spec, v2_spec;
+    int n_spec;                  /* specular vertices among x1 .. x_seg */
+    int interior_emitter;        /* 1: some interior vertex lies on a light */
+    int chosen_sig;              /* signature of the kept candidate (PATH_SIG_*: pmc/constants.h) */
 } PathRecorder;
 
 inline void recorder_begin(PathRecorder *rec, const __global Camera *cam, float3 d) {
@@ -65,6 +68,9 @@ inline void recorder_begin(PathRecorder *rec, const __global Camera *cam, float3
     rec->nonspec = 0;
     rec->v1_spec = 0;
     rec->v2_spec = 0;
+    rec->n_spec = 0;
+    rec->interior_emitter = 0;
+    rec->chosen_sig = 0;
 }
 
 /* vertex seg of the camera path (wo toward the eye side); updates the signature */
@@ -77,6 +83,8 @@ inline void recorder_interior(PathRecorder *rec, const SceneData *s, int seg, co
     if (seg == 1) rec->v1_spec = spec;
     if (seg == 2) rec->v2_spec = spec;
     if (!spec) rec->nonspec += 1;
+    else rec->n_spec += 1;
+    if (h->light >= 0) rec->interior_emitter = 1;
 }
 
 /* a complete path of n_vertices (its light end is vertex n_vertices - 1; the interior is
@@ -96,6 +104,9 @@ inline void recorder_candidate(PathRecorder *rec, float3 e, int n_vertices, int 
         rec->chosen_n = n_vertices;
         rec->chosen_nee = nee;
         rec->chosen_class = cls;
+        rec->chosen_sig = min(n_vertices, PATH_SIG_N_MASK) | (rec->v1_spec ? PATH_SIG_V1_SPEC : 0) |
+                          (min(rec->n_spec, 127) << PATH_SIG_NSPEC_SHIFT) |
+                          (rec->interior_emitter ? PATH_SIG_INTERIOR_EMITTER : 0);
         if (nee) {
             PathVertex v;
             v.p = (float4)(ls->p, 1.0f);

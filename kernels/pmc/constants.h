@@ -22,6 +22,15 @@
 #define PATH_CLASS_GLASS    16  /* E S+ D ...: x1 specular, some later vertex non-specular       */
 #define PATH_CLASS_ALL      31
 
+/* ---- path signature (the seed kernel's sig_out): decides membership of the caustic class 𝒞 ------
+ * bits 0-7: vertex count n; bit 8: x1 specular; bits 9-15: specular vertices among x1..x_{n-2};
+ * bit 16: an interior vertex lies on a light. 𝒞 (the paths the caustics pool's light tracer produces):
+ * n > 4, x1 non-specular, >= 1 specular vertex, no interior emitter (pools/caustics.py in_caustic_class). */
+#define PATH_SIG_N_MASK           255
+#define PATH_SIG_V1_SPEC          256
+#define PATH_SIG_NSPEC_SHIFT      9
+#define PATH_SIG_INTERIOR_EMITTER 65536
+
 /* ---- seed kernel modes ---------------------------------------------------------------------- */
 #define SEED_MODE_ENERGY 0   /* trace, splat the split classes, track, report W and f; no path kept */
 #define SEED_MODE_RECORD 1   /* re-trace the same path (same random numbers) and store it in a slot */

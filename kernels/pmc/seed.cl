@@ -16,7 +16,7 @@
 __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int pool,
                        const __global ulong *ids, const __global float2 *positions, const __global float *R,
                        const __global int *slots, int n,
-                       __global float4 *energy_out, __global float4 *split_out, __global int *class_out,
+                       __global float4 *energy_out, __global float4 *split_out, __global int *class_out, __global int *sig_out,
                        __global float4 *splat, __global float4 *track,
                        __global PathVertex *verts, __global PathHeader *hdr, __global uint *ray_acc) {
     SceneData s = scene_bind(SCENE_ARGS);
@@ -37,6 +37,7 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
         energy_out[i] = (float4)(f, ok ? rec.W : 0.0f);
         split_out[i] = (float4)(rec.split_e, luminance(rec.split_e));
         class_out[i] = ok ? rec.chosen_class : 0;
+        sig_out[i] = ok ? rec.chosen_sig : 0;
         float r = R[i];
         if (all_finite3(rec.split_e) && max3(rec.split_e) > 0.0f)
             splat_add(splat, camera->width, camera->height, pos.x, pos.y, rec.split_e * r);

@@ -22,7 +22,7 @@ from ...errors import PyrenderPMCError
 from . import constants as K
 from .elimination import eliminate as roulette
 from .perturbations import NAMES as PERTURB_NAMES, enabled_mask
-from .pools import make_pools
+from .pools import CausticsPool, caustic_weights, in_caustic_class, make_pools
 from .population import Population
 from .prepass import estimate_mean_energy
 from .settings import PMCSettings
@@ -36,6 +36,10 @@ CLASS_NAMES = {b: n for n, b in K.PATH_CLASSES.items()}
 
 class PMCERE:
     """Population Monte Carlo energy redistribution with equal deposition on one DeviceScene."""
+
+    # test hook (tests/test_regeneration.py): added to the light seeds' weight w_L, so that
+    # w_E + w_L = 1 + PLANTED_WEIGHT_ERROR on the caustic class. Always 0 outside tests.
+    PLANTED_WEIGHT_ERROR = 0.0
 
     def __init__(self, dscene, settings: PMCSettings, seed: int = 0, defines=None, pools=None):
         self.set = settings.validate()
@@ -59,6 +63,12 @@ class PMCERE:
         self.alpha_buf = cl.Buffer(C, cl.mem_flags.READ_ONLY, 4 * self.n_comp)
         self.write_alpha()
         self.pools = pools if pools is not None else make_pools(settings)
+        self.caustics_pool = next((p for p in self.pools if isinstance(p, CausticsPool)), None)
+        if self.caustics_pool is not None and set(settings.pt_classes) & {"diffuse", "caustic"}:
+            raise PyrenderPMCError("the caustics pool shares the caustic class with the eye seeds' redistributed "
+                                   "paths: pt_classes must not contain 'diffuse' or 'caustic'")
+        self.R_G2C = None
+        self.w_E, self.w_L = 1.0, 0.0   # caustic-class weights (fixed after the pre-pass, before any seed)
         self.e_d = None
         self.E_mean = None
         self.next_path_id = 0
@@ -94,6 +104,13 @@ class PMCERE:
         self.next_path_id += n
         return ids
 
+    def eye_seed_weights(self, sig) -> np.ndarray:
+        """The factor of an eye seed's R from the caustics pool: w_E in the caustic class, else 1."""
+        sig = np.asarray(sig)
+        if self.caustics_pool is None:
+            return np.ones(sig.shape[0])
+        return np.where(in_caustic_class(sig), self.w_E, 1.0)
+
     def note_split_energy(self, split, R):
         self.stats["energy_split"] += float((split[:, 3] * np.asarray(R, np.float64)).sum())
 
@@ -114,6 +131,11 @@ class PMCERE:
         self.stats["seconds"]["prepass"] += time.perf_counter() - t0
         self.stats["E_mean"] = self.E_mean
         self.stats["e_d"] = self.e_d
+        if self.caustics_pool is not None:
+            self.w_E, self.w_L, n_expect = caustic_weights(self.set.caustic_weights, self.R_G2C, self.n_pixels,
+                                                           self.set.n_uniform, self.set.n_caustics)
+            self.w_L += self.PLANTED_WEIGHT_ERROR
+            self.stats.update({"caustic_w_E": self.w_E, "caustic_w_L": self.w_L, "N_expect": n_expect})
 
     # -- outer iteration ----------------------------------------------------------------------------
     def start_iteration(self):
@@ -421,4 +443,6 @@ class PMCERE:
         s["unmovable_mutation_share"] = float(self.pert[K.PERTURB_NONE, 0] / tried_total) if tried_total else 0.0
         s["pt_classes"] = list(self.set.pt_classes)
         s["pools"] = {p.name: p.stats() for p in self.pools}
+        Rs = [b.R for b in self.batches if b.n]
+        s["R_range"] = [float(min(r.min() for r in Rs)), float(max(r.max() for r in Rs))] if Rs else [1.0, 1.0]
         s["iterations"] = self.iterations

@@ -57,6 +57,8 @@ class Population:
         self.e_out = cl.Buffer(C, mf.READ_WRITE, n * 16)
         self.s_out = cl.Buffer(C, mf.READ_WRITE, n * 16)
         self.c_out = cl.Buffer(C, mf.READ_WRITE, n * 4)
+        self.g_out = cl.Buffer(C, mf.READ_WRITE, n * 4)
+        self.p_out = cl.Buffer(C, mf.READ_WRITE, n * 8)
         self.scene_args = dscene.args()
         self._live = []
 
@@ -101,7 +103,8 @@ class Population:
     def trace_energies(self, positions, ids, R, pool: int, split_mask: int, into_image: bool = True,
                        seed=None):
         """SEED_MODE_ENERGY over positions (N, 2) with path ids (N,) uint64: returns rgb energies f (N, 3),
-        W (N,), split-class energies (N, 4: rgb, lum) and the kept candidates' classes (N,). The split
+        W (N,), split-class energies (N, 4: rgb, lum), the kept candidates' classes (N,) and signatures
+        (N,: PATH_SIG_* of kernels/pmc/constants.h). The split
         classes' energies x R are splatted into the image (or into a scratch film: the pre-pass), and
         every path's full estimate is added to the tracking image."""
         cl = self.cl
@@ -109,6 +112,7 @@ class Population:
         f = np.zeros((N, 4), np.float32)
         sp = np.zeros((N, 4), np.float32)
         cls = np.zeros(N, np.int32)
+        sig = np.zeros(N, np.int32)
         splat = self.splat if into_image else self.scratch_splat
         key = self.seed if seed is None else np.uint32(seed)
         for a in range(0, N, SEED_CHUNK):
@@ -117,14 +121,15 @@ class Population:
             self.launch(self.k_seed, n, *self.scene_args, key, np.int32(K.SEED_MODE_ENERGY), np.int32(split_mask),
                         np.int32(pool), self.buf(ids[a:b].astype(np.uint64)),
                         self.buf(positions[a:b].astype(np.float32)), self.buf(np.asarray(R[a:b], np.float32)),
-                        self.buf(np.zeros(1, np.int32)), np.int32(n), self.e_out, self.s_out, self.c_out,
+                        self.buf(np.zeros(1, np.int32)), np.int32(n), self.e_out, self.s_out, self.c_out, self.g_out,
                         splat, self.track, self.verts, self.hdr, self.ray_acc)
             cl.enqueue_copy(self.queue, f[a:b], self.e_out)
             cl.enqueue_copy(self.queue, sp[a:b], self.s_out)
             cl.enqueue_copy(self.queue, cls[a:b], self.c_out)
+            cl.enqueue_copy(self.queue, sig[a:b], self.g_out)
             self.sync()
         self._collect_seed_rays()
-        return f[:, :3].astype(np.float64), f[:, 3].astype(np.float64), sp.astype(np.float64), cls
+        return f[:, :3].astype(np.float64), f[:, 3].astype(np.float64), sp.astype(np.float64), cls, sig
 
     def record(self, positions, ids, R, pool: int, split_mask: int, slots):
         """SEED_MODE_RECORD: re-trace the given seeds (same ids: the same paths) into population slots."""
@@ -134,10 +139,40 @@ class Population:
         self.launch(self.k_seed, n, *self.scene_args, self.seed, np.int32(K.SEED_MODE_RECORD), np.int32(split_mask),
                     np.int32(pool), self.buf(np.asarray(ids, np.uint64)), self.buf(np.asarray(positions, np.float32)),
                     self.buf(np.asarray(R, np.float32)), self.buf(np.asarray(slots, np.int32)), np.int32(n),
-                    self.e_out, self.s_out, self.c_out, self.scratch_splat, self.track, self.verts, self.hdr,
+                    self.e_out, self.s_out, self.c_out, self.g_out, self.scratch_splat, self.track, self.verts, self.hdr,
                     self.ray_acc)
         self.sync()
         self._collect_seed_rays()
+
+    def trace_light(self, mode: int, ids, R, slots, scale: float):
+        """pmc_light_seed (kernels/pmc/light_seed.cl) over light-path ids. SEED_MODE_ENERGY: returns rgb
+        energies f (N, 3), W (N,), raster points (N, 2) and candidate counts (N,). SEED_MODE_RECORD: stores
+        the same paths into `slots` with header weight R."""
+        cl = self.cl
+        if getattr(self, "k_light", None) is None:
+            self.prg_light = get_program(self.ctx, "pmc/light_seed.cl", self.defines)
+            self.k_light = self.prg_light.kernel("pmc_light_seed")
+        N = len(ids)
+        f = np.zeros((N, 4), np.float32)
+        pos = np.zeros((N, 2), np.float32)
+        cand = np.zeros(N, np.int32)
+        if mode == K.SEED_MODE_RECORD:
+            assert N <= self.P
+        for a in range(0, N, SEED_CHUNK):
+            b = min(N, a + SEED_CHUNK)
+            n = b - a
+            sl = np.zeros(1, np.int32) if slots is None else np.asarray(slots[a:b], np.int32)
+            self.launch(self.k_light, n, *self.scene_args, self.seed, np.int32(mode),
+                        self.buf(np.asarray(ids[a:b], np.uint64)), self.buf(np.asarray(R[a:b], np.float32)),
+                        self.buf(sl), np.int32(n), np.float32(scale), self.e_out, self.p_out, self.c_out,
+                        self.verts, self.hdr, self.ray_acc)
+            if mode == K.SEED_MODE_ENERGY:
+                cl.enqueue_copy(self.queue, f[a:b], self.e_out)
+                cl.enqueue_copy(self.queue, pos[a:b], self.p_out)
+                cl.enqueue_copy(self.queue, cand[a:b], self.c_out)
+            self.sync()
+        self._collect_seed_rays()
+        return f[:, :3].astype(np.float64), f[:, 3].astype(np.float64), pos, cand
 
     def headers(self):
         h = np.empty(self.P, layout.PATH_HEADER)

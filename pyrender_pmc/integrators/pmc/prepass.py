@@ -21,9 +21,14 @@ def estimate_mean_energy(driver) -> float:
     rng = np.random.default_rng([driver.seed, 0x5EED])
     pos = stratified_positions(rng, driver.width, driver.height, np.full(driver.n_pixels, st.spp_estimate))
     ids = np.arange(pos.shape[0], dtype=np.uint64)
-    f, W, split, _ = pop.trace_energies(pos, ids, np.ones(pos.shape[0], np.float32), 0, driver.split_mask,
+    f, W, split, _, sig = pop.trace_energies(pos, ids, np.ones(pos.shape[0], np.float32), 0, driver.split_mask,
                                         into_image=False, seed=(driver.seed ^ PREPASS_KEY) & 0xFFFFFFFF)
     E = float(W.mean())
+    from .pools.caustics import in_caustic_class
+    # R_G2C: the share of eye seeds whose kept path is in the light tracer's caustic class (fixed here,
+    # before any seed it weights is drawn)
+    driver.R_G2C = float(np.mean(in_caustic_class(sig) & (W > 0)))
+    driver.stats["R_G2C"] = driver.R_G2C
     driver.stats["prepass_split_mean"] = float(split[:, 3].mean())
     if not (E > 0):
         if split[:, 3].mean() > 0:

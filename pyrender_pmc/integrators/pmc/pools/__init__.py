@@ -1,15 +1,24 @@
 """Regeneration pools (the interface is in base.py)."""
 from .base import Pool, SeedBatch, pixel_seed_batch
+from .caustics import CausticsPool, caustic_weights, in_caustic_class
 from .stratified import StratifiedPixelPool, stratified_positions
+from .variance import VariancePixelPool, perceptual_variance, tvi
 
 
 def make_pools(settings):
-    """The pools of a regeneration setting, in a fixed order."""
-    if settings.regeneration == "stratified":
-        return [StratifiedPixelPool(settings.n_uniform)]
-    from ....errors import PyrenderPMCError
-    raise PyrenderPMCError(f"regeneration={settings.regeneration!r} is not implemented yet "
-                           "(available: 'stratified')")
+    """The pools of a regeneration setting, in a fixed order (the pixel pool first: it reads the tracking
+    image, which only eye seeds of earlier iterations have written)."""
+    r = settings.regeneration
+    pools = []
+    if r in ("stratified", "caustics"):
+        pools.append(StratifiedPixelPool(settings.n_uniform))
+    if r in ("variance", "variance+caustics"):
+        pools.append(VariancePixelPool(settings.n_uniform, settings.n_variance, settings.display_scale))
+    if r in ("caustics", "variance+caustics"):
+        pools.append(CausticsPool(settings.n_uniform, settings.n_caustics))
+    return pools
 
 
-__all__ = ["Pool", "SeedBatch", "pixel_seed_batch", "StratifiedPixelPool", "stratified_positions", "make_pools"]
+__all__ = ["Pool", "SeedBatch", "pixel_seed_batch", "StratifiedPixelPool", "stratified_positions",
+           "VariancePixelPool", "perceptual_variance", "tvi", "CausticsPool", "caustic_weights",
+           "in_caustic_class", "make_pools"]

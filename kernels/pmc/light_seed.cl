@@ -1,0 +1,168 @@
+/* PMC-ER-E caustics pool: light subpaths traced from the lights, connected to the camera (issue 9).
+ *
+ * pmc_light_seed, one light subpath per work item (path id ids[i]):
+ *   y0: a light chosen by power and a point on it (sample_light), a cosine-weighted direction about its
+ *   normal (either side with probability 1/2 when two-sided); then BSDF sampling in importance mode with
+ *   Russian roulette (from rr_start, on the BSDF throughput), at most max_segments - 1 bounces so that a
+ *   camera connection has at most MAX_PATH_VERTICES vertices (the eye tracer's maximum). Every
+ *   non-specular, non-light hit y_k is connected to the camera; the connection is a candidate when the
+ *   eye-first path x = (camera, y_k, y_{k-1}, ..., y_0) is a caustics path: more than 4 vertices, at least
+ *   one specular vertex, x1 = y_k non-specular (the paper's criterion; caustic_class_of()).
+ *   Candidate energy (pixel-average radiance at its raster point, times `scale` = N_uniform / N_L):
+ *     c_k = scale * N_pixels * beta_k f_s(y_k: y_{k-1} -> camera) |cos_s| * We * |cos_cam| / d^2.
+ *   One candidate is kept by reservoir sampling, P(k) = lum(c_k) / W, and carries f = c_k / P(k)
+ *   (luminance W = sum lum(c_k)): E[sum over the N_L seeds of f [raster in pixel j]] = N_uniform I_C(j).
+ * mode SEED_MODE_ENERGY: writes (f, W), the raster point and the candidate count.
+ * mode SEED_MODE_RECORD: the same path (same random numbers) stored eye-first in the slot, in the
+ *   conventions of camera_path.h (camera vertex ns = unit direction to x1; wo of x_m toward x_{m-1};
+ *   VTX_REFRACT where the refracted lobe was sampled; the light end vertex as the recorder stores it).
+ */
+#include "integrators/camera_path.h"
+#include "pmc/constants.h"
+
+/* 1: the eye-first path of n vertices with x1 non-specular and `n_spec` specular vertices is a
+ * caustics path of the light-traced class (the same test the eye seeds use: pmc/constants.h) */
+inline int is_light_caustic(int n, int n_spec) { return n > 4 && n_spec >= 1; }
+
+__kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global ulong *ids,
+                             const __global float *R, const __global int *slots, int n, float scale,
+                             __global float4 *energy_out, __global float2 *pos_out, __global int *cand_out,
+                             __global PathVertex *verts, __global PathHeader *hdr, __global uint *ray_acc) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    int i = get_global_id(0);
+    if (i >= n) return;
+    const __global Camera *cam = s.camera;
+    ulong path_id = ids[i];
+    uint rays = 0;
+    PathVertex y[MAX_PATH_VERTICES];
+    Rng rl = rng_init(seed, RNG_PURPOSE_LIGHT, path_id, 0u);
+    Rng rres = rng_init(seed, RNG_PURPOSE_SEED, path_id, 1u);
+    float4 u0 = rng_next4(&rl);
+    float W = 0.0f;
+    float3 chosen_e = (float3)(0.0f);
+    int chosen_k = -1, n_cand = 0;
+    float2 chosen_pos = (float2)(-1.0f);
+    float3 chosen_wcam = (float3)(0.0f);
+    LightSample ls;
+    if (s.n_lights > 0 && sample_light(&s, u0.xyz, &ls)) {
+        /* emission direction: cosine-weighted about the emitting side's normal */
+        float3 nl = ls.n;
+        float side_pdf = 1.0f;
+        float4 u1 = rng_next4(&rl);
+        if (ls.two_sided) { side_pdf = 0.5f; if (u0.w < 0.5f) nl = -nl; }
+        float3 t, b;
+        make_basis(nl, &t, &b);
+        float3 dl = sample_cosine_hemisphere(u1.xy);
+        float3 d = normalize(to_world(dl, nl, t, b));
+        float cos0 = dl.z;
+        PathVertex v0;
+        v0.p = (float4)(ls.p, 1.0f); v0.ng = (float4)(ls.n, 0.0f); v0.ns = (float4)(ls.n, 0.0f);
+        v0.u = ls.b.x; v0.v = ls.b.y; v0.prim = ls.prim; v0.material = ls.material; v0.light = ls.light;
+        v0.flags = VTX_EMITTER | VTX_DIFFUSE; v0.pad0 = 0; v0.pad1 = 0;
+        y[0] = v0;
+        float pdf_dir = pdf_cosine_hemisphere(cos0) * side_pdf;
+        /* beta: Le cos / (pdf_area pdf_dir), times the BSDF weights so far */
+        float3 beta = (cos0 > 0.0f && pdf_dir > 0.0f) ? ls.radiance * (cos0 / (ls.pdf_area * pdf_dir)) : (float3)(0.0f);
+        float3 tp = (float3)(1.0f);
+        float3 o = offset_point(&s, ls.p, ls.n, d);
+        int n_spec = 0;
+        int max_k = min(s.max_segments - 1, MAX_PATH_VERTICES - 2);
+        for (int k = 1; k <= max_k && max3(beta) > 0.0f; ++k) {
+            SurfaceHit h;
+            rays += 1;
+            if (!scene_intersect(&s, o, d, FLT_BIG, &h)) break;
+            float3 wo = -d;   /* toward y_{k-1} */
+            y[k] = make_vertex(&s, &h, wo);   /* INSIDE fixed below once the eye-side direction is known */
+            if (h.light >= 0) break;          /* a light is the end of a light path (no emission on it) */
+            Material mat = surface_material(&s, h.material, h.prim, h.u, h.v);
+            const Material *m = &mat;
+            if (m->type == MAT_NULL_BSDF) break;
+            bool spec = (s.materials[h.material].flags & MAT_FLAG_SPECULAR) != 0;
+            if (!spec && is_light_caustic(k + 2, n_spec)) {
+                float px, py, imp;
+                if (camera_project(cam, h.p, &px, &py, &imp)) {
+                    float3 dc = cam->origin.xyz - h.p;
+                    float d2 = dot(dc, dc);
+                    float3 wc = dc * rsqrt(d2);
+                    float cos_cam = fabs(dot(wc, cam->forward.xyz));
+                    float3 f = bsdf_eval(m, wo, wc, h.ns, h.ng, TRANSPORT_IMPORTANCE) * fabs(dot(wc, h.ns));
+                    if (max3(f) > 0.0f) {
+                        rays += 1;
+                        if (!scene_occluded(&s, h.p, h.ng, cam->origin.xyz, -wc)) {
+                            float3 c = beta * f * (scale * (float)(cam->width * cam->height) * imp * cos_cam / d2);
+                            float l = luminance(c);
+                            if (l > 0.0f && isfinite(l)) {
+                                n_cand += 1;
+                                W += l;
+                                if (rng_next4(&rres).x * W < l) {
+                                    chosen_e = c; chosen_k = k; chosen_pos = (float2)(px, py); chosen_wcam = wc;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            if (k == max_k) break;
+            Rng r = rng_init(seed, RNG_PURPOSE_BSDF, path_id, (uint)k);
+            float4 ub = rng_next4(&r);
+            BsdfSample bs;
+            if (!bsdf_sample(m, wo, h.ns, h.ng, ub.xyz, TRANSPORT_IMPORTANCE, &bs)) break;
+            if (!(max3(bs.weight) > 0.0f) || !all_finite3(bs.weight)) break;
+            /* y_k's eye-side direction is the one just sampled */
+            y[k].flags &= ~VTX_INSIDE;
+            if (dot(bs.wi, h.ng) < 0.0f) y[k].flags |= VTX_INSIDE;
+            if (bs.delta && bs.lobe == BSDF_LOBE_REFRACT) y[k].flags |= VTX_REFRACT;
+            if (spec) n_spec += 1;
+            beta *= bs.weight;
+            tp *= bs.weight;
+            o = offset_point(&s, h.p, h.ng, bs.wi);
+            d = bs.wi;
+            if (k >= s.rr_start) {
+                float q = fmin(max3(tp), 0.95f);
+                if (!(ub.w < q)) break;
+                beta /= q;
+                tp /= q;
+            }
+        }
+    }
+    int ok = chosen_k > 0 && W > 0.0f && isfinite(W);
+    float3 f = ok ? chosen_e * (W / luminance(chosen_e)) : (float3)(0.0f);
+    if (mode == SEED_MODE_ENERGY) {
+        energy_out[i] = (float4)(f, ok ? W : 0.0f);
+        pos_out[i] = chosen_pos;
+        cand_out[i] = n_cand;
+    } else {
+        PathHeader hh;
+        hh.pool = POOL_CAUSTICS; hh.R = R[i]; hh.pad1 = 0;
+        hh.pixel_x = chosen_pos.x; hh.pixel_y = chosen_pos.y;
+        if (ok) {
+            __global PathVertex *out = verts + (size_t)slots[i] * MAX_PATH_VERTICES;
+            int k = chosen_k, nv = k + 2;
+            PathVertex c0;
+            c0.p = cam->origin; c0.p.w = 1.0f;
+            c0.ng = (float4)(cam->forward.xyz, 0.0f);
+            c0.ns = (float4)(-chosen_wcam, 0.0f);
+            c0.u = 0.0f; c0.v = 0.0f; c0.prim = -1; c0.material = -1; c0.flags = VTX_CAMERA; c0.light = -1;
+            c0.pad0 = 0; c0.pad1 = 0;
+            out[0] = c0;
+            PathVertex x1 = y[k];
+            x1.flags &= ~(VTX_INSIDE | VTX_REFRACT);
+            if (dot(chosen_wcam, x1.ng.xyz) < 0.0f) x1.flags |= VTX_INSIDE;
+            out[1] = x1;
+            int nonspec = 1;
+            for (int m = 2; m < nv; ++m) {
+                out[m] = y[k + 1 - m];
+                if (m < nv - 1 && !(y[k + 1 - m].flags & VTX_SPECULAR)) nonspec += 1;
+            }
+            int v2_spec = (y[k - 1].flags & VTX_SPECULAR) != 0;
+            hh.f = (float4)(f, W);
+            hh.energy = W;
+            hh.n_vertices = nv;
+            hh.path_class = path_class_of(nonspec, nv - 2, 0, v2_spec);
+        } else {
+            hh.f = (float4)(0.0f); hh.energy = 0.0f; hh.n_vertices = 0; hh.path_class = 0;
+        }
+        hdr[slots[i]] = hh;
+    }
+    atomic_add(&ray_acc[i & 63], rays);
+}

@@ -1,0 +1,119 @@
+"""The perceptual-variance pixel pool (the paper's §3.2 "pixel positions from perceptual variance").
+
+At the start of outer iteration s, from the tracking image only (every eye path traced before s: the
+energy pre-pass and the seeds of iterations < s):
+
+  I(i,j)   = mean luminance of the pixel's traced paths,
+  σ²(i,j)  = their per-path luminance variance (sum lum² / n − I²),
+  β(i,j)   = σ²(i,j) / tvi(s_d · I(i,j)),
+
+with tvi Ferwerda's photopic threshold-versus-intensity (cd/m²) and s_d the display scale from radiance to
+cd/m² (``settings.display_scale``; default: chosen once, at s = 0 from the pre-pass, so that the pre-pass's
+mean luminance maps to 100 cd/m², Hoberock's display maximum). N_variance extra positions are drawn
+multinomially ∝ β (uniformly when β vanishes everywhere); pixel (i,j) gets N_uniform + N_variance(i,j)
+positions stratified inside it, and every seed of the pixel carries
+
+  R_variance(i,j) = N_uniform / (N_uniform + N_variance(i,j)),
+
+so the sum of R over the pixel's positions is N_uniform whatever N_variance(i,j) is: E[Σ R f] = N_uniform I.
+β and the counts depend on iterations before s only (docs/regeneration.md).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import constants as K
+from .base import Pool, pixel_seed_batch
+from .stratified import stratified_positions
+
+DISPLAY_MAX = 100.0   # cd/m^2 the pre-pass's mean luminance maps to by default
+
+
+def tvi(L):
+    """Ferwerda et al. 1996 photopic threshold ΔL_t (cd/m²) at adaptation luminance L (cd/m²)
+    (notes §3.1). NOTE: to be replaced by pyrender_pmc.metrics.tvi once issue10-metrics is merged."""
+    t = np.log10(np.maximum(np.asarray(L, np.float64), 1e-30))
+    r = np.where(t <= -2.6, -0.72,
+                 np.where(t >= 1.9, t - 1.255, (0.249 * np.clip(t, -2.6, 1.9) + 0.65) ** 2.7 - 0.72))
+    return np.power(10.0, r)
+
+
+def perceptual_variance(track, display_scale):
+    """β = σ² / tvi(s_d I) per pixel from a tracking image (Population.tracking()); pixels without a
+    traced path get β = 0."""
+    n = track["count"]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(n > 0, track["sum_lum"] / np.maximum(n, 1), 0.0)
+        var = np.where(n > 1, track["sum_lum2"] / np.maximum(n, 1) - mean * mean, 0.0)
+    var = np.maximum(var, 0.0)
+    beta = var / tvi(display_scale * mean)
+    beta[~np.isfinite(beta)] = 0.0
+    return beta
+
+
+def variance_counts(rng, beta, n_variance):
+    """N_variance(i,j) ~ Multinomial(n_variance, β / Σβ) (uniform over pixels when Σβ = 0)."""
+    b = np.asarray(beta, np.float64).ravel()
+    tot = b.sum()
+    p = b / tot if tot > 0 and np.isfinite(tot) else np.full(b.size, 1.0 / b.size)
+    return rng.multinomial(int(n_variance), p).reshape(np.shape(beta))
+
+
+class VariancePixelPool(Pool):
+    name = "variance"
+    pool_id = K.POOL_PIXEL
+
+    def __init__(self, n_uniform: int, n_variance: int, display_scale=None):
+        self.n_uniform = int(n_uniform)
+        self.n_variance = int(n_variance)
+        self.display_scale = None if display_scale is None else float(display_scale)
+        self.beta = None          # β of the last draw (H, W)
+        self.counts = None        # positions per pixel of the last draw (H, W)
+        self.drawn = 0
+        self.R_min, self.R_max = 1.0, 1.0
+
+    def fix_display_scale(self, track):
+        if self.display_scale is None:
+            n = track["count"].sum()
+            mean = track["sum_lum"].sum() / n if n > 0 else 0.0
+            self.display_scale = DISPLAY_MAX / mean if mean > 0 else 1.0
+        return self.display_scale
+
+    def plan(self, rng, track, shape):
+        """(counts, R) per pixel from a tracking image: everything the pool decides before tracing."""
+        self.fix_display_scale(track)
+        self.beta = perceptual_variance(track, self.display_scale)
+        extra = variance_counts(rng, self.beta, self.n_variance)
+        counts = self.n_uniform + extra
+        self.counts = counts
+        return counts, self.n_uniform / counts.astype(np.float64)
+
+    def draw(self, s, driver):
+        W, H = driver.width, driver.height
+        counts, Rpix = self.plan(driver.rng, driver.population.tracking(), (H, W))
+        pos = stratified_positions(driver.rng, W, H, counts.ravel())
+        ix = np.floor(pos[:, 0]).astype(np.int64)
+        iy = np.floor(pos[:, 1]).astype(np.int64)
+        R = Rpix[iy, ix]
+        self.drawn += pos.shape[0]
+        self.R_min, self.R_max = min(self.R_min, float(R.min())), max(self.R_max, float(R.max()))
+        return pixel_seed_batch(driver, self.pool_id, pos, R.astype(np.float32), info={"pool": self.name})
+
+    def stats(self):
+        return {"positions": self.drawn, "n_variance": self.n_variance, "display_scale": self.display_scale,
+                "R_range": [self.R_min, self.R_max],
+                "max_positions_per_pixel": int(self.counts.max()) if self.counts is not None else 0}
+
+    def save_maps(self, prefix):
+        """Write the last β map and per-pixel position counts as EXR (linear) and PNG (normalised) heatmaps."""
+        from ....imageio import write_image
+        out = []
+        for name, a in (("beta", self.beta), ("counts", self.counts)):
+            if a is None:
+                continue
+            a = np.asarray(a, np.float32)
+            img = np.repeat(a[..., None], 3, axis=-1)
+            out.append(write_image(f"{prefix}_{name}.exr", img))
+            m = float(a.max())
+            out.append(write_image(f"{prefix}_{name}.png", img / m if m > 0 else img))
+        return out
