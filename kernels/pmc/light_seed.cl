@@ -6,8 +6,8 @@
  *   Russian roulette (from rr_start, on the BSDF throughput), at most max_segments - 1 bounces so that a
  *   camera connection has at most MAX_PATH_VERTICES vertices (the eye tracer's maximum). Every
  *   non-specular, non-light hit y_k is connected to the camera; the connection is a candidate when the
- *   eye-first path x = (camera, y_k, y_{k-1}, ..., y_0) is a caustics path: more than 4 vertices, at least
- *   one specular vertex, x1 = y_k non-specular (the paper's criterion; caustic_class_of()).
+ *   eye-first path x = (camera, y_k, y_{k-1}, ..., y_0) is a caustics path: at least CAUSTIC_MIN_VERTICES vertices
+ *   (pmc/constants.h: the paper's "over 4"), at least one specular vertex, x1 = y_k non-specular (the paper's criterion; caustic_class_of()).
  *   Candidate energy (pixel-average radiance at its raster point, times `scale` = N_uniform / N_L):
  *     c_k = scale * N_pixels * beta_k f_s(y_k: y_{k-1} -> camera) |cos_s| * We * |cos_cam| / d^2.
  *   One candidate is kept by reservoir sampling, P(k) = lum(c_k) / W, and carries f = c_k / P(k)
@@ -22,7 +22,7 @@
 
 /* 1: the eye-first path of n vertices with x1 non-specular and `n_spec` specular vertices is a
  * caustics path of the light-traced class (the same test the eye seeds use: pmc/constants.h) */
-inline int is_light_caustic(int n, int n_spec) { return n > 4 && n_spec >= 1; }
+inline int is_light_caustic(int n, int n_spec) { return n >= CAUSTIC_MIN_VERTICES && n_spec >= 1; }
 
 __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global ulong *ids,
                              const __global float *R, const __global int *slots, int n, float scale,

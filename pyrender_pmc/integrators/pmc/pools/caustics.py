@@ -3,8 +3,8 @@ share the caustic class 𝒞 between it and the eye seeds without bias (docs/reg
 
 Per outer iteration a fixed number N_L = n_caustics of light subpaths is traced (kernels/pmc/light_seed.cl:
 a light by power and a point on it, a cosine-weighted direction, BSDF sampling with Russian roulette);
-every non-specular vertex is connected to the camera and the connections that form caustics paths (more
-than 4 vertices, >= 1 specular vertex, x1 non-specular) are the candidates; one per light path is kept by
+every non-specular vertex is connected to the camera and the connections that form caustics paths (at
+least CAUSTIC_MIN_VERTICES = 4 vertices, see kernels/pmc/constants.h, >= 1 specular vertex, x1 non-specular) are the candidates; one per light path is kept by
 reservoir choice, its energy divided by its selection probability and scaled so that the N_L light seeds
 together estimate N_uniform times the image of 𝒞. N_L counts light paths traced, not caustics found.
 
@@ -35,7 +35,7 @@ def in_caustic_class(sig) -> np.ndarray:
     v1 = (sig & K.PATH_SIG_V1_SPEC) != 0
     nspec = (sig >> K.PATH_SIG_NSPEC_SHIFT) & 127
     emit = (sig & K.PATH_SIG_INTERIOR_EMITTER) != 0
-    return (n > 4) & ~v1 & (nspec >= 1) & ~emit
+    return (n >= K.CAUSTIC_MIN_VERTICES) & ~v1 & (nspec >= 1) & ~emit
 
 
 def caustic_weights(mode: str, R_G2C: float, n_pixels: int, n_uniform: int, n_L: int):

@@ -1,0 +1,121 @@
+"""Regeneration pools of PMC-ER-E (issue 9): the perceptual-variance pixel pool, the light-traced caustics
+pool and the weights that keep the image unbiased (docs/regeneration.md)."""
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import pyrender_pmc as pp
+from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
+from pyrender_pmc.integrators.pmc import constants as K
+from pyrender_pmc.integrators.pmc.pools import VariancePixelPool, caustic_weights, in_caustic_class, tvi
+from pyrender_pmc.scene.device import DeviceScene, camera_record
+
+from test_pmc_lens import CLIGHT, caustic_target, mirror_scene
+
+
+# ---- tvi and the perceptual-variance pool ------------------------------------------------------------
+
+def test_tvi_published_breakpoints():
+    # Ferwerda 1996 photopic: flat -0.72 below log L = -2.6, Weber (log L - 1.255) above 1.9
+    assert tvi(10 ** -4.0) == pytest.approx(10 ** -0.72)
+    assert tvi(10 ** -2.6) == pytest.approx(10 ** -0.72, rel=1e-3)
+    assert tvi(100.0) == pytest.approx(10 ** (2 - 1.255))
+    assert tvi(1.0) == pytest.approx(10 ** (0.65 ** 2.7 - 0.72))
+    # the published pieces meet to within 0.75 % at the upper breakpoint (0.6476 vs 0.645 in log10)
+    assert tvi(10 ** 1.9 * (1 - 1e-6)) == pytest.approx(tvi(10 ** 1.9 * (1 + 1e-6)), rel=7.5e-3)
+
+
+def _synthetic_track(rng, H=8, W=8, n=64):
+    mean = rng.uniform(0.1, 2.0, (H, W))
+    sd = rng.uniform(0.0, 1.0, (H, W))
+    sd[0, 0] = 0.0
+    return {"count": np.full((H, W), float(n)), "sum_lum": mean * n, "sum_lum2": (sd ** 2 + mean ** 2) * n,
+            "sum": np.zeros((H, W, 3))}, mean, sd
+
+
+def test_variance_pool_counts_follow_beta_and_R_sums_to_n_uniform():
+    rng = np.random.default_rng(1)
+    track, mean, sd = _synthetic_track(rng)
+    pool = VariancePixelPool(n_uniform=2, n_variance=4000, display_scale=50.0)
+    beta_want = sd ** 2 / tvi(50.0 * mean)
+    tot = np.zeros(mean.shape)
+    reps = 20
+    for _ in range(reps):
+        counts, R = pool.plan(rng, track, mean.shape)
+        np.testing.assert_allclose(pool.beta, beta_want, rtol=1e-9)
+        assert pool.beta[0, 0] == 0 and counts[0, 0] == 2
+        np.testing.assert_allclose(counts * R, 2.0)            # sum of R over a pixel's positions
+        assert counts.sum() == 2 * mean.size + 4000
+        tot += counts - 2
+    p = beta_want.ravel() / beta_want.sum()
+    exp = reps * 4000 * p
+    sel = exp > 5
+    chi2 = (((tot.ravel() - exp)[sel] ** 2) / exp[sel]).sum()
+    assert stats.chi2.sf(chi2, sel.sum() - 1) > 1e-4
+    assert pool.fix_display_scale(track) == 50.0
+
+
+def test_variance_pool_default_display_scale_maps_prepass_mean_to_100():
+    rng = np.random.default_rng(2)
+    track, mean, _ = _synthetic_track(rng)
+    pool = VariancePixelPool(1, 10)
+    assert pool.fix_display_scale(track) * mean.mean() == pytest.approx(100.0)
+
+
+# ---- the caustics pool -------------------------------------------------------------------------------
+
+def test_caustic_class_signature():
+    sig = lambda n, v1=0, ns=1, em=0: n | (K.PATH_SIG_V1_SPEC * v1) | (ns << K.PATH_SIG_NSPEC_SHIFT) | \
+        (K.PATH_SIG_INTERIOR_EMITTER * em)
+    got = in_caustic_class([sig(4), sig(3), sig(5, v1=1), sig(6, ns=0), sig(6, em=1), sig(7, ns=3), 0])
+    assert got.tolist() == [True, False, False, False, False, True, False]
+    assert caustic_weights("constant", 0.0, 100, 1, 50)[:2] == (0.0, 1.0)
+    w_E, w_L, ne = caustic_weights("constant", 0.1, 100, 2, 20)
+    assert ne == pytest.approx(20) and w_E == pytest.approx(0.5) and w_E + w_L == 1
+    with pytest.raises(Exception, match="not implemented"):
+        caustic_weights("balance", 0.1, 100, 2, 20)
+
+
+def test_light_pool_alone_equals_the_mirrored_irradiance():
+    """Floor + planar mirror + small light facing it (E D S L only): the caustics pool's seeds, splatted
+    with f / N_uniform at their raster points (no chains), against the analytic image."""
+    res = 16
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
+    drv = PMCERE(ds, PMCSettings(population=64, regeneration="caustics", n_caustics=200_000, n_uniform=1,
+                                 pt_classes=()), seed=5)
+    pool = drv.caustics_pool
+    reps = 12
+    imgs = np.zeros((reps, res, res))
+    for r in range(reps):
+        b = pool.draw(r, drv)
+        ix, iy = np.floor(b.positions[:, 0]).astype(int), np.floor(b.positions[:, 1]).astype(int)
+        np.add.at(imgs[r], (iy, ix), b.W)
+    assert pool.stats()["seeds_kept"] > 0
+    # analytic: per pixel, mean over the pixel and integral over the light of C(u, y)
+    rng = np.random.default_rng(7)
+    cam = camera_record(sc)[0]
+    n = 8192                    # (u, y) samples per pixel
+    area = float(np.linalg.norm(np.cross(CLIGHT[1] - CLIGHT[0], CLIGHT[3] - CLIGHT[0])))
+    ref = np.zeros((res, res))
+    for j in range(res):
+        u = np.stack([np.repeat(np.arange(res), n) + rng.random(res * n), j + rng.random(res * n)], -1)
+        y = CLIGHT[0] + rng.random((res * n, 1)) * (CLIGHT[1] - CLIGHT[0]) + \
+            rng.random((res * n, 1)) * (CLIGHT[3] - CLIGHT[0])
+        ref[j] = caustic_target(cam, u, y)[0].reshape(res, n).mean(1) * area
+    assert ref.max() > 0
+    # z-test per 4x4 region over the repetitions
+    B = 4
+    blk = imgs.reshape(reps, res // B, B, res // B, B).sum(axis=(2, 4))
+    rb = ref.reshape(res // B, B, res // B, B).sum(axis=(1, 3))
+    m, se = blk.mean(0), blk.std(0, ddof=1) / math.sqrt(reps)
+    lit = rb > 0.01 * rb.max()
+    z = (m[lit] - rb[lit]) / np.maximum(se[lit], 1e-3 * rb[lit])
+    assert np.all(np.abs(z) < stats.t.isf(1e-4 / lit.sum(), reps - 1)), (z, m, rb)
+    assert np.all(m[~lit] <= 0.02 * rb.max() + 3 * se[~lit])
+    print("light pool / analytic:", m.sum() / rb.sum(), "max abs z:", np.abs(z).max(), "lit blocks:", lit.sum())
+    # whole image within 2 %
+    assert m.sum() == pytest.approx(rb.sum(), rel=0.02)
+
