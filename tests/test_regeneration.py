@@ -119,3 +119,107 @@ def test_light_pool_alone_equals_the_mirrored_irradiance():
     # whole image within 2 %
     assert m.sum() == pytest.approx(rb.sum(), rel=0.02)
 
+
+
+# ---- every mode estimates the image: the seed measure (no chains) and the chains ---------------------
+
+MODES = {"stratified": {}, "variance": dict(n_variance=1024), "caustics": dict(n_caustics=32768),
+         "variance+caustics": dict(n_variance=1024, n_caustics=32768)}
+# the seed-measure test: 4 positions per pixel per iteration (1 spp iterations of the eye-found caustic are
+# so skewed that 40 of them often miss it altogether)
+SEED_MEASURE = dict(n_uniform=4)
+RES = 32
+
+
+@pytest.fixture(scope="module")
+def cbox_ref(cbox_path):
+    from test_cbox_reference import load_reference
+    ref, _, _ = load_reference()
+    f = ref.shape[0] // RES
+    return pp.load_scene(cbox_path), ref.reshape(RES, f, RES, f, 3).mean(axis=(1, 3))
+
+
+@pytest.fixture(scope="module")
+def cbox_ds32(cbox_ref):
+    return DeviceScene(cbox_ref[0], pp.device.get_context(), resolution=(RES, RES))
+
+
+def lum(a):
+    return a[..., :3] @ np.array([0.212671, 0.715160, 0.072169])
+
+
+def seed_measure_images(ds, mode, iterations, seed=3, planted=0.0, monkeypatch=None):
+    """Per outer iteration, the image the seeds alone estimate: every seed paid f R at its raster point
+    (the flush) plus the split classes, divided by N_uniform — the expectation of the chains' deposits."""
+    if planted:
+        monkeypatch.setattr(PMCERE, "PLANTED_WEIGHT_ERROR", planted)
+    opts = {**MODES[mode], **SEED_MEASURE}
+    if "n_variance" in opts:
+        opts["n_variance"] *= opts["n_uniform"]
+    if "n_caustics" in opts:
+        opts["n_caustics"] //= opts["n_uniform"]   # the same light-path budget per eye path
+    d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, **opts), seed=seed)
+    d.estimate_mean_energy()
+    out, prev = [], 0.0
+    for _ in range(iterations):
+        d.start_iteration()
+        d.flush_unreached()
+        cur = d.image().astype(np.float64) * d.iterations
+        out.append(cur - prev)
+        prev = cur
+    return np.array(out), d
+
+
+def _t(samples, ref):
+    return (samples.mean() - ref) / (samples.std(ddof=1) / math.sqrt(len(samples)))
+
+
+CAUSTIC = (slice(29, 31), slice(20, 25))   # the caustic under the glass sphere at 32x32 (test_pmc.py)
+
+
+def _assert_seed_measure_agrees(imgs, ref):
+    K_ = len(imgs)
+    crit = stats.t.isf(1e-4, K_ - 1)
+    tg = _t(lum(imgs).mean(axis=(1, 2)), lum(ref).mean())
+    tc = _t(lum(imgs[:, CAUSTIC[0], CAUSTIC[1]]).mean(axis=(1, 2)), lum(ref[CAUSTIC]).mean())
+    # per 8x8 block, over 8 groups of iterations: a single 1-spp iteration of a 4x4 block is so skewed
+    # (rare eye-found caustics) that a χ² over t-statistics rejects even the stratified pool; 8x8 blocks
+    # of grouped iterations with a Bonferroni bound do not (600 iterations: global ratio 1.0014 variance,
+    # 1.0004 stratified)
+    g = lum(imgs).reshape(8, K_ // 8, 4, 8, 4, 8).mean(axis=(1, 3, 5))
+    rb = lum(ref).reshape(4, 8, 4, 8).mean(axis=(1, 3))
+    tb = (g.mean(0) - rb) / (g.std(0, ddof=1) / math.sqrt(8))
+    assert abs(tg) < crit, f"whole image t = {tg:.2f}"
+    assert abs(tc) < crit, f"caustic t = {tc:.2f}"
+    assert np.abs(tb).max() < stats.t.isf(1e-3 / 32, 7), f"block t {np.round(tb, 1)}"
+    return tg, tc
+
+
+@pytest.mark.parametrize("mode", list(MODES))
+def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
+    """With fixed pools and seeds, the expected deposited energy per pixel (= the seeds' weighted energy,
+    which the chains conserve) equals the stratified case's, i.e. the image."""
+    imgs, d = seed_measure_images(cbox_ds32, mode, 40)
+    _assert_seed_measure_agrees(imgs, cbox_ref[1])
+    if "caustics" in mode:
+        st = d.pools[-1].stats()
+        assert st["light_paths"] == 40 * d.set.n_caustics and 0 < st["seeds_kept"] <= st["candidates"]
+        assert 0 < d.w_E < 1 and d.w_E + d.w_L == pytest.approx(1.0)
+
+
+def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch):
+    imgs, d = seed_measure_images(cbox_ds32, "caustics", 40, planted=0.05, monkeypatch=monkeypatch)
+    assert d.w_E + d.w_L == pytest.approx(1.05)
+    with pytest.raises(AssertionError, match="caustic t"):
+        _assert_seed_measure_agrees(imgs, cbox_ref[1])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["variance", "caustics", "variance+caustics"])
+@pytest.mark.parametrize("r_mode", ["quantum", "count"])
+def test_chains_of_each_mode_agree_with_path_traced_reference(cbox_ref, mode, r_mode):
+    from test_pmc import AGREE, _assert_agrees
+    sc, ref = cbox_ref
+    imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=(RES, RES), seed=s, regeneration=mode,
+                               r_mode=r_mode, **{**AGREE, **MODES[mode]}).image for s in range(200, 208)])
+    _assert_agrees(imgs, ref)

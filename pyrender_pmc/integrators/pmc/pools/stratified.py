@@ -29,14 +29,15 @@ def stratified_positions(rng, width: int, height: int, counts) -> np.ndarray:
         else:
             jx = rng.random((sel.size, n))
             jy = rng.random((sel.size, n))
-        out.append(np.stack([xs[:, None] + jx, ys[:, None] + jy], axis=-1).reshape(-1, 2))
+        p = np.stack([xs[:, None] + jx, ys[:, None] + jy], axis=-1).astype(np.float32)
+        # float32 rounding must not push a position onto the next pixel (x + 0.99999999 rounds to x + 1):
+        # clamp against the pixel's own upper edge
+        top = np.stack([np.broadcast_to(xs[:, None] + 1, (sel.size, n)),
+                        np.broadcast_to(ys[:, None] + 1, (sel.size, n))], axis=-1).astype(np.float32)
+        out.append(np.minimum(p, np.nextafter(top, np.float32(0))).reshape(-1, 2))
     if not out:
         return np.zeros((0, 2), np.float32)
-    pos = np.concatenate(out).astype(np.float32)
-    # float32 rounding must not push a position onto the next pixel
-    pos[:, 0] = np.minimum(pos[:, 0], np.nextafter(np.floor(pos[:, 0]) + 1, 0, dtype=np.float32))
-    pos[:, 1] = np.minimum(pos[:, 1], np.nextafter(np.floor(pos[:, 1]) + 1, 0, dtype=np.float32))
-    return pos
+    return np.concatenate(out)
 
 
 class StratifiedPixelPool(Pool):
