@@ -123,11 +123,15 @@ def test_light_pool_alone_equals_the_mirrored_irradiance():
 
 # ---- every mode estimates the image: the seed measure (no chains) and the chains ---------------------
 
-MODES = {"stratified": {}, "variance": dict(n_variance=1024), "caustics": dict(n_caustics=32768),
-         "variance+caustics": dict(n_variance=1024, n_caustics=32768)}
+# chain renders (AGREE of test_pmc.py: n_uniform = 1)
+MODES = {"stratified": {}, "variance": dict(n_variance=1024), "caustics": dict(n_caustics=4096),
+         "variance+caustics": dict(n_variance=1024, n_caustics=4096)}
 # the seed-measure test: 4 positions per pixel per iteration (1 spp iterations of the eye-found caustic are
-# so skewed that 40 of them often miss it altogether)
-SEED_MEASURE = dict(n_uniform=4)
+# so skewed that 40 of them often miss it altogether) and 65536 light paths (power against a 5 % planted
+# weight error on the caustic: t = 6 to 10 at 40 iterations, |t| < 2.2 without it, seeds 3-5)
+SEED_MEASURE = {"stratified": dict(n_uniform=4), "variance": dict(n_uniform=4, n_variance=4096),
+                "caustics": dict(n_uniform=4, n_caustics=65536),
+                "variance+caustics": dict(n_uniform=4, n_variance=4096, n_caustics=65536)}
 RES = 32
 
 
@@ -153,12 +157,7 @@ def seed_measure_images(ds, mode, iterations, seed=3, planted=0.0, monkeypatch=N
     (the flush) plus the split classes, divided by N_uniform — the expectation of the chains' deposits."""
     if planted:
         monkeypatch.setattr(PMCERE, "PLANTED_WEIGHT_ERROR", planted)
-    opts = {**MODES[mode], **SEED_MEASURE}
-    if "n_variance" in opts:
-        opts["n_variance"] *= opts["n_uniform"]
-    if "n_caustics" in opts:
-        opts["n_caustics"] //= opts["n_uniform"]   # the same light-path budget per eye path
-    d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, **opts), seed=seed)
+    d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, **SEED_MEASURE[mode]), seed=seed)
     d.estimate_mean_energy()
     out, prev = [], 0.0
     for _ in range(iterations):
@@ -195,7 +194,7 @@ def _assert_seed_measure_agrees(imgs, ref):
     return tg, tc
 
 
-@pytest.mark.parametrize("mode", list(MODES))
+@pytest.mark.parametrize("mode", list(SEED_MEASURE))
 def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
     """With fixed pools and seeds, the expected deposited energy per pixel (= the seeds' weighted energy,
     which the chains conserve) equals the stratified case's, i.e. the image."""
