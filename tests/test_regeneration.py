@@ -222,3 +222,49 @@ def test_chains_of_each_mode_agree_with_path_traced_reference(cbox_ref, mode, r_
     imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=(RES, RES), seed=s, regeneration=mode,
                                r_mode=r_mode, **{**AGREE, **MODES[mode]}).image for s in range(200, 208)])
     _assert_agrees(imgs, ref)
+
+
+def test_light_seeds_are_stored_eye_first_in_the_camera_path_conventions(tmp_path):
+    """A recorded light seed of the mirror scene: camera, floor (D), mirror (S), light (L end vertex), the
+    camera vertex's ns the unit direction to x1, wo conventions (INSIDE clear), raster point = x1's
+    projection, header energy = the seed's W; and the β / count heatmaps of the variance pool."""
+    from pyrender_pmc import layout
+    res = 16
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
+    drv = PMCERE(ds, PMCSettings(population=64, regeneration="caustics", n_caustics=4096, pt_classes=()), seed=2)
+    drv.w_L = 0.25
+    b = drv.caustics_pool.draw(0, drv)
+    n = min(b.n, 64)
+    b.record(np.arange(n), np.arange(n), np.full(n, 0.25))
+    drv.population.sync()
+    h = drv.population.headers()[:n]
+    v = np.empty(drv.population.P * drv.maxv, layout.PATH_VERTEX)
+    drv.population.cl.enqueue_copy(drv.population.queue, v, drv.population.verts)
+    drv.population.sync()
+    v = v.reshape(drv.population.P, drv.maxv)[:n]
+    np.testing.assert_allclose(h["energy"], b.W[:n], rtol=1e-5)
+    assert np.all(h["n_vertices"] == 4) and np.all(h["pool"] == K.POOL_CAUSTICS) and np.all(h["R"] == 0.25)
+    assert np.all(h["path_class"] == K.PATH_CLASS_CAUSTIC)
+    np.testing.assert_allclose(np.stack([h["pixel_x"], h["pixel_y"]], -1), b.positions[:n])
+    assert np.all(v[:, 0]["flags"] == 1)                                   # VTX_CAMERA
+    assert np.all(v[:, 1]["flags"] == 2)                                   # floor: D, outside
+    assert np.all(v[:, 2]["flags"] & 4) and not np.any(v[:, 2]["flags"] & 16)  # mirror: S, reflected
+    assert np.all(v[:, 3]["flags"] == (8 | 2)) and np.all(v[:, 3]["light"] >= 0)
+    d = v[:, 1]["p"][:, :3] - v[:, 0]["p"][:, :3]
+    np.testing.assert_allclose(v[:, 0]["ns"][:, :3], d / np.linalg.norm(d, axis=1, keepdims=True), atol=1e-5)
+    assert np.allclose(v[:, 1]["p"][:, 1], 0, atol=1e-4) and np.allclose(v[:, 2]["p"][:, 1], 3.0, atol=1e-4)
+    # chains run on them (the caustics perturbation moves E D S L)
+    r = pp.render(sc, method="pmc-er-e", resolution=(res, res), seed=1, population=256, mutations=4, S=1,
+                  regeneration="caustics", n_caustics=4096, pt_classes=())
+    assert r.stats["caustic_tried"] > 0 and r.stats["pools"]["caustics"]["seeds_kept"] > 0
+
+
+def test_variance_pool_maps_are_written(tmp_path):
+    rng = np.random.default_rng(3)
+    track, mean, _ = _synthetic_track(rng)
+    pool = VariancePixelPool(1, 100)
+    pool.plan(rng, track, mean.shape)
+    paths = pool.save_maps(tmp_path / "v")
+    assert sorted(p.name for p in paths) == ["v_beta.exr", "v_beta.png", "v_counts.exr", "v_counts.png"]
+    np.testing.assert_allclose(pp.read_image(tmp_path / "v_counts.exr")[..., 0], pool.counts)
