@@ -7,7 +7,7 @@ energy pre-pass and the seeds of iterations < s):
   σ²(i,j)  = their per-path luminance variance (sum lum² / n − I²),
   β(i,j)   = σ²(i,j) / tvi(s_d · I(i,j)),
 
-with tvi Ferwerda's photopic threshold-versus-intensity (cd/m²) and s_d the display scale from radiance to
+with tvi Ferwerda's photopic threshold-versus-intensity (cd/m², pyrender_pmc.metrics.tvi) and s_d the display scale from radiance to
 cd/m² (``settings.display_scale``; default: chosen once, at s = 0 from the pre-pass, so that the pre-pass's
 mean luminance maps to 100 cd/m², Hoberock's display maximum). N_variance extra positions are drawn
 multinomially ∝ β (uniformly when β vanishes everywhere); pixel (i,j) gets N_uniform + N_variance(i,j)
@@ -22,20 +22,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ....metrics import tvi
 from .. import constants as K
 from .base import Pool, pixel_seed_batch
 from .stratified import stratified_positions
 
 DISPLAY_MAX = 100.0   # cd/m^2 the pre-pass's mean luminance maps to by default
-
-
-def tvi(L):
-    """Ferwerda et al. 1996 photopic threshold ΔL_t (cd/m²) at adaptation luminance L (cd/m²)
-    (notes §3.1). NOTE: to be replaced by pyrender_pmc.metrics.tvi once issue10-metrics is merged."""
-    t = np.log10(np.maximum(np.asarray(L, np.float64), 1e-30))
-    r = np.where(t <= -2.6, -0.72,
-                 np.where(t >= 1.9, t - 1.255, (0.249 * np.clip(t, -2.6, 1.9) + 0.65) ** 2.7 - 0.72))
-    return np.power(10.0, r)
 
 
 def perceptual_variance(track, display_scale):
