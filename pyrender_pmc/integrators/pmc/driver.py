@@ -67,6 +67,8 @@ class PMCERE:
         if self.caustics_pool is not None and set(settings.pt_classes) & {"diffuse", "caustic"}:
             raise PyrenderPMCError("the caustics pool shares the caustic class with the eye seeds' redistributed "
                                    "paths: pt_classes must not contain 'diffuse' or 'caustic'")
+        if self.caustics_pool is not None:
+            caustic_weights(settings.caustic_weights, 0.0, 1, 1, 1)   # "not implemented" before any work
         self.R_G2C = None
         self.w_E, self.w_L = 1.0, 0.0   # caustic-class weights (fixed after the pre-pass, before any seed)
         self.e_d = None
