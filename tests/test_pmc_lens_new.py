@@ -1,0 +1,381 @@
+"""The paper's new lens perturbation (kernels/pmc/perturb_lens_new.h, docs/lens-new.md).
+
+(a) >= 10^6 proposals from one fixed caustic path E D S S L through the Cornell box's glass sphere: the
+    raster point of the new first vertex (re-projected by the camera) is distributed with the mixture
+    density sum_c alpha_c [r <= d_c] / (pi d_c^2) (chi^2 over r^2 x angle cells);
+(b) the reverse move (back to the old raster point) returns the original path, every vertex, to 1e-4 of
+    the scene scale, for every path form the box's seeds hold (E L, E D L, E D D L, E S S D L, E D S S L, ...);
+(c) chains started from exact samples of C in analytic scenes (floor + small light: E D L; floor + tilted
+    planar mirror + small light: the caustic E D S L, whose mirror point is held and whose light point is
+    new) keep C's distribution (chi^2 on the final pixel histogram); the same check with the link edge's
+    1/d^2 dropped (-D PMC_TEST_DROP_LINK_DISTANCE) fails on the floor scene;
+(c') on the tilted mirror, the kernel's acceptance ratio equals C(y) J(y) / (C(x) J(x)) with C analytic and
+    J = dA(light point)/dA(mirror point) by finite differences (the derivation's claim, checked
+    independently), and with the Jacobian dropped (-D PMC_TEST_DROP_LENS_NEW_JACOBIAN: C's own chain factor
+    reused, the pitfall) that check fails.
+"""
+import numpy as np
+import pyopencl as cl
+import pytest
+from scipy import stats
+
+import pyrender_pmc as pp
+from pyrender_pmc import layout
+from pyrender_pmc.integrators.pmc import PMCSettings
+from pyrender_pmc.program import get_program
+from pyrender_pmc.scene.device import DeviceScene, camera_record
+
+from test_pmc_lens import (CLIGHT, DEFINES, LE, camera_rays, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_SPECULAR, _buf, _final_chi2, _path_buf,
+                           _reverse_probe, caustic_exact_samples, exact_samples, floor_scene, mirror_scene,
+                           run_chains, seed_paths, set_camera_vertex, set_vertex)
+
+RADII = np.array([2.0, 4.0, 8.0], np.float32)
+ALPHA = np.array([0.5, 0.3, 0.2])
+
+
+def signature(path):
+    return "".join("L" if (f & VTX_EMITTER) else ("S" if (f & VTX_SPECULAR) else "D") for f in path["flags"][1:])
+
+
+def find_paths(v, h, sig, margin=0.0, res=128, count=1):
+    out = []
+    for i in range(len(h)):
+        n = h["n_vertices"][i]
+        if n != len(sig) + 1 or signature(v[i, :n]) != sig:
+            continue
+        px, py = float(h["pixel_x"][i]), float(h["pixel_y"][i])
+        if min(px, py, res - px, res - py) < margin:
+            continue
+        out.append((v[i, :n].copy(), px, py))
+        if len(out) == count:
+            break
+    if not out:
+        raise AssertionError(f"no seed path of form E{sig}")
+    return out
+
+
+@pytest.fixture(scope="module")
+def cbox_ds(ctx, cbox_path):
+    sc = pp.load_scene(cbox_path)
+    sc.max_segments = MAXV - 1
+    return DeviceScene(sc, ctx, resolution=(128, 128))
+
+
+@pytest.fixture(scope="module")
+def cbox_seeds(cbox_ds):
+    return seed_paths(cbox_ds, n=16384)
+
+
+# ---- (a) density --------------------------------------------------------------------------------------
+
+def test_lens_new_first_vertex_density(ctx, cbox_ds, cbox_seeds):
+    (path, px, py), = find_paths(*cbox_seeds, "DSSL", margin=9)
+    n, chunk = 1_000_000, 1 << 16
+    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
+    cdf = np.cumsum(ALPHA).astype(np.float32)
+    cdf[-1] = 1
+    xb, rb, cb = _path_buf(ctx, path), _buf(ctx, RADII), _buf(ctx, cdf)
+    scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, chunk * MAXV * layout.PATH_VERTEX.itemsize)
+    out = np.empty((n, 2, 4), np.float32)
+    for k in range(0, n, chunk):
+        m = min(chunk, n - k)
+        part = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, m * 32)
+        prg.probe_lens_new_proposals(ctx.queue, (m,), None, *cbox_ds.args(), np.uint32(31 + k), xb, np.float32(px),
+                                     np.float32(py), np.int32(len(path)), rb, cb, np.int32(3), np.int32(m), scratch,
+                                     part)
+        cl.enqueue_copy(ctx.queue, out[k:k + m], part)
+    assert np.all(out[:, 1, 3] == len(path) - 1 + 1)  # h = n: the last chain is re-traced to a new light point
+    dx, dy = out[:, 1, 0].astype(np.float64), out[:, 1, 1].astype(np.float64)
+    assert np.all(np.isfinite(dx)), "every eye ray hits the closed box"
+    # the re-projected first vertex is the sampled raster point (the eye ray really goes through u')
+    assert np.max(np.hypot(dx - out[:, 0, 0], dy - out[:, 0, 1])) < 1e-2
+    r2, phi = dx * dx + dy * dy, np.arctan2(dy, dx)
+    d2 = RADII.astype(np.float64) ** 2
+    r2_edges = np.unique(np.concatenate([np.linspace(a, b, 7) for a, b in zip(np.concatenate([[0], d2[:-1]]), d2)]))
+    ph_edges = np.linspace(-np.pi, np.pi, 9)
+    hist, _, _ = np.histogram2d(r2, phi, bins=[r2_edges, ph_edges])
+    # analytic: density per unit area sum_c alpha_c [r <= d_c] / (pi d_c^2); a cell's area is d(r^2)/2 * d(phi)
+    mid = 0.5 * (r2_edges[1:] + r2_edges[:-1])
+    dens = np.array([sum(ALPHA[c] / (np.pi * d2[c]) for c in range(3) if m <= d2[c]) for m in mid])
+    cell = dens[:, None] * (np.diff(r2_edges) / 2)[:, None] * np.diff(ph_edges)[None, :]
+    assert abs(cell.sum() - 1) < 1e-9
+    # the density the kernel reports agrees with the analytic one
+    T = out[:, 0, 2].astype(np.float64)
+    idx = np.clip(np.searchsorted(r2_edges, out[:, 0, 0].astype(np.float64) ** 2 + out[:, 0, 1] ** 2) - 1, 0, len(mid) - 1)
+    inner = np.abs(np.sqrt(r2)[:, None] - RADII[None]).min(1) > 1e-3
+    np.testing.assert_allclose(T[inner], dens[idx][inner], rtol=1e-4)
+    exp = cell * n
+    chi2 = float(((hist - exp) ** 2 / exp).sum())
+    p = stats.chi2.sf(chi2, hist.size - 1)
+    assert p > 1e-3, f"chi2 {chi2:.1f} over {hist.size} cells (p = {p:.2e})"
+    ok = out[:, 0, 3] == 1
+    assert ok.mean() > 0.2, ok.mean()  # a useful share of the proposals are complete caustic paths
+    assert np.all(np.isfinite(out[ok, 1, 2])) and np.all(out[ok, 1, 2] >= 0)
+
+
+# ---- (b) reversibility ----------------------------------------------------------------------------------
+
+# form -> how many vertices a move displaces (held specular vertices and the unchanged tail stay)
+FORMS = {"L": 1, "DL": 1, "DDL": 1, "SSDL": 3, "DSSL": 3, "DSSDL": 3, "SDL": 2, "DSDL": 2, "SSDDL": 3, "DDSSDL": 1}
+
+
+@pytest.mark.parametrize("sig", FORMS)
+def test_lens_new_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds, sig):
+    try:
+        paths = find_paths(*cbox_seeds, sig, margin=3, count=5)
+    except AssertionError:
+        pytest.skip(f"no E{sig} seed path in this sample")
+    scale = 559.2  # the box's size
+    rng = np.random.default_rng(5)
+    done = 0
+    for path, px, py in paths:
+        # the seeds' tracer offsets its rays along the normal, the re-trace along the ray: a seed is ~eps off
+        # the family the retrace moves in. Project it first (a zero move; what any accepted move gives).
+        prg, xb, yb, zb, ob = _reverse_probe(ctx, path, out_bytes=32)
+        prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(px), np.float32(py),
+                                   np.int32(len(path)), np.float32(0), np.float32(0), yb, zb, ob)
+        proj = np.empty(MAXV, layout.PATH_VERTEX)
+        cl.enqueue_copy(ctx.queue, proj, yb)
+        o = np.empty((2, 4), np.float32)
+        cl.enqueue_copy(ctx.queue, o, ob)
+        if o[0, 0] != 1:
+            continue
+        prg, xb, yb, zb, ob = _reverse_probe(ctx, proj[:len(path)], out_bytes=32)
+        for _ in range(40):
+            d = rng.uniform(-2.5, 2.5, 2).astype(np.float32)
+            prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(px), np.float32(py),
+                                       np.int32(len(path)), d[0], d[1], yb, zb, ob)
+            o = np.empty((2, 4), np.float32)
+            cl.enqueue_copy(ctx.queue, o, ob)
+            assert o[0, 3] >= 1, "every path form is perturbable"
+            if o[0, 0] in (0, 2):
+                continue  # the forward move itself was impossible, or gave a path with C = 0
+            assert o[0, 0] == 1, f"reverse of a possible move impossible (code {o[0, 0]}, {o[0, 2]})"
+            assert o[0, 1] < 1e-4 * scale, f"reverse move ends {o[0, 1]:.2e} away from the original path"
+            assert abs(o[0, 2]) < 2e-3
+            done += 1
+            # the expected vertices moved: all but the held ones and the unchanged tail
+            assert o[1, 2] == FORMS[sig], (o[1], sig)
+    assert done > 20, done
+
+
+# ---- (c) stationarity ------------------------------------------------------------------------------------
+
+def run_floor_chains(ctx, defines=None, P=100_000):
+    res = 32
+    sc = floor_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(41)
+    u, y, x1 = exact_samples(cam, P, rng, res)
+    v = np.zeros((P, 3), layout.PATH_VERTEX)
+    set_camera_vertex(v, cam, u)
+    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+    set_vertex(v, 2, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=2, light=0)
+    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), lens="new",
+                                                    adapt_alpha="off"), seed=43, defines=defines)
+    u2, _, _ = exact_samples(cam, 4 * P, rng, res)
+    return u, final, u2, p.stats, res
+
+
+# a tilted planar mirror: the chain's generalised geometry and the link edge's differ by a factor that varies
+# over the image (for a mirror parallel to the light it is a constant, and a missing Jacobian would go unseen)
+TILT_C = np.array([0.0, 3.0, 0.5])
+TILT_N = np.array([0.45, -1.0, 0.0]) / np.linalg.norm([0.45, -1.0, 0.0])  # faces down (and tilted)
+TILT_E1 = np.cross(TILT_N, [0.0, 0.0, 1.0]); TILT_E1 /= np.linalg.norm(TILT_E1)
+TILT_E2 = np.cross(TILT_N, TILT_E1)
+TILT_H = 2.0
+
+
+def tilted_quad():
+    q = [TILT_C + TILT_H * (a * TILT_E1 + b * TILT_E2) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    if np.dot(np.cross(q[1] - q[0], q[2] - q[0]), TILT_N) < 0:
+        q = q[::-1]
+    return np.array(q)
+
+
+def tilted_scene(res):
+    return pp.load_scene({
+        "camera": {"origin": [0.0, 2.0, -4.0], "target": [0.0, 0.0, 0.5], "fov": 40, "resolution": [res, res]},
+        "materials": {"floor": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}, "k": {"type": "null"},
+                      "mirror": {"type": "mirror", "reflectance": [0.9, 0.9, 0.9]}},
+        "shapes": [{"type": "quad", "material": "floor",
+                    "vertices": [[-50, 0, -50], [-50, 0, 50], [50, 0, 50], [50, 0, -50]]},
+                   {"type": "quad", "material": "mirror", "vertices": tilted_quad().tolist()},
+                   {"type": "quad", "material": "k", "emission": [LE] * 3, "vertices": CLIGHT.tolist()}],
+        "integrator": {"max_segments": 3},
+    })
+
+
+def tilted_target(cam, u, y):
+    """C(u, y) for camera -> floor x1 -> tilted mirror m -> light point y: rho/pi |cos_1| 0.9 |cos_y| / L^2 Le,
+    L the unfolded length x1 -> mirror image of y"""
+    o, d = camera_rays(cam, u)
+    t = -o[1] / d[:, 1]
+    x1 = o[None] + t[:, None] * d
+    ystar = y - 2 * ((y - TILT_C) @ TILT_N)[:, None] * TILT_N[None]
+    w = ystar - x1
+    L2 = np.sum(w * w, axis=1)
+    w /= np.sqrt(L2)[:, None]
+    s = ((TILT_C - x1) @ TILT_N) / (w @ TILT_N)
+    m = x1 + s[:, None] * w
+    on_mirror = (np.abs((m - TILT_C) @ TILT_E1) <= TILT_H) & (np.abs((m - TILT_C) @ TILT_E2) <= TILT_H) & (s > 0)
+    w2 = y - m
+    w2 /= np.linalg.norm(w2, axis=1, keepdims=True)
+    s1 = (1.0 - x1[:, 1]) / w[:, 1]
+    b = x1 + s1[:, None] * w
+    blocked = (s1 < s) & (np.abs(b[:, 0]) <= 0.25) & (np.abs(b[:, 2]) <= 0.25)
+    s2 = (1.0 - o[1]) / d[:, 1]
+    bc = o[None] + s2[:, None] * d
+    hidden = (s2 > 0) & (s2 < t) & (np.abs(bc[:, 0]) <= 0.25) & (np.abs(bc[:, 2]) <= 0.25)
+    ok = (t > 0) & (w[:, 1] > 0) & (w2[:, 1] < 0) & (m[:, 1] > 1.0) & on_mirror & ~blocked & ~hidden
+    c = 0.5 / np.pi * np.abs(w[:, 1]) * 0.9 * np.abs(w2[:, 1]) / L2 * LE
+    return np.where(ok, c, 0.0), x1, m
+
+
+def tilted_exact_samples(cam, n, rng, res):
+    def draw(k):
+        u = rng.uniform(0, res, (k, 2))
+        y = CLIGHT[0] + rng.uniform(0, 1, (k, 1)) * (CLIGHT[1] - CLIGHT[0]) + rng.uniform(0, 1, (k, 1)) * (CLIGHT[3] - CLIGHT[0])
+        return u, y
+    u0, y0 = draw(400000)
+    cmax = 1.2 * tilted_target(cam, u0, y0)[0].max()
+    out = [[], [], [], []]
+    got = 0
+    while got < n:
+        u, y = draw(400000)
+        c, x1, m = tilted_target(cam, u, y)
+        assert c.max() < cmax
+        acc = rng.uniform(0, cmax, c.size) < c
+        for lst, arr in zip(out, (u, y, x1, m)):
+            lst.append(arr[acc])
+        got += int(acc.sum())
+    return [np.concatenate(a)[:n] for a in out]
+
+
+def run_mirror_chains(ctx, defines=None, P=100_000, tilted=True, launches=4):
+    res = 32
+    sc = tilted_scene(res) if tilted else mirror_scene(res)
+    sampler = tilted_exact_samples if tilted else caustic_exact_samples
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(47)
+    u, y, x1, m = sampler(cam, P, rng, res)
+    v = np.zeros((P, 4), layout.PATH_VERTEX)
+    set_camera_vertex(v, cam, u)
+    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+    set_vertex(v, 2, m, TILT_N if tilted else (0, -1, 0), VTX_SPECULAR, sc.material_index("mirror"), prim=2)
+    set_vertex(v, 3, y, (0, 1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=4, light=0)
+    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(4.0, 12.0), lens="new",
+                                                    adapt_alpha="off"), seed=53, defines=defines, launches=launches)
+    u2 = sampler(cam, 4 * P, rng, res)[0]
+    return u, final, u2, p.stats, res
+
+
+SCENES = {"floor": run_floor_chains, "tilted_mirror": run_mirror_chains}
+DEFECT = {"floor": "PMC_TEST_DROP_LINK_DISTANCE", "tilted_mirror": "PMC_TEST_DROP_LENS_NEW_JACOBIAN"}
+
+
+@pytest.mark.parametrize("scene", ["floor", "tilted_mirror"])
+def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
+    u, final, u2, st, res = SCENES[scene](ctx)
+    assert st["lens_new_tried"] == st["mutations_tried"]  # every path was moved by the new perturbation
+    assert st["not_perturbable"] == 0
+    acc = st["lens_new_accepted"] / st["lens_new_tried"]
+    assert 0.2 < acc < 0.99, acc
+    assert np.median(np.hypot(*(final - u).T)) > 1.0
+    chi2, p, cells = _final_chi2(u, final, u2, res)
+    assert p > 1e-3, f"{scene}: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
+
+
+# the tilted mirror's missing Jacobian moves the final histogram by only a few % in 100 mutations (p ~ 0.1):
+# it is caught by the direct ratio check below instead
+@pytest.mark.parametrize("scene", ["floor"])
+def test_lens_new_invariance_check_detects_a_wrong_link_geometry(ctx, scene):
+    u, final, u2, st, res = SCENES[scene](ctx, defines={DEFECT[scene]: 1})
+    chi2, p, cells = _final_chi2(u, final, u2, res)
+    assert p < 1e-6, f"{scene}: a wrong link geometry was not detected: chi2 {chi2:.1f} over {cells} cells"
+
+
+# ---- (c') the acceptance ratio against an independent computation of the Jacobian ----------------------
+
+def _tilted_jacobian(x1, m):
+    """dA(light point) / dA(mirror point) at fixed x1, by central finite differences of the mirror map"""
+    def light_point(mm):
+        w = mm - x1
+        w /= np.linalg.norm(w, axis=-1, keepdims=True)
+        r = w - 2 * (w @ TILT_N)[..., None] * TILT_N
+        t = (1.0 - mm[..., 1]) / r[..., 1]
+        return mm + t[..., None] * r
+    h = 1e-4
+    da = (light_point(m + h * TILT_E1) - light_point(m - h * TILT_E1)) / (2 * h)
+    db = (light_point(m + h * TILT_E2) - light_point(m - h * TILT_E2)) / (2 * h)
+    return np.linalg.norm(np.cross(da, db), axis=-1)
+
+
+def lens_new_ratios_vs_fd(ctx, defines=None, n=4096):
+    """kernel's f_y / f_x for proposals from tilted-mirror caustic paths E D S L, and the ratio of
+    C(u, y) dA(y)/dA(m) (the target in coordinates (u, mirror point), Jacobian by finite differences)"""
+    res = 32
+    sc = tilted_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(61)
+    u, y, x1, m = tilted_exact_samples(cam, 8, rng, res)
+    prg = get_program(ctx, "testing/pmc_probe.cl", {**DEFINES, **(defines or {})})
+    cdf = np.array([0.5, 1.0], np.float32)
+    rb, cb = _buf(ctx, np.array([1.0, 3.0], np.float32)), _buf(ctx, cdf)
+    scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, n * MAXV * layout.PATH_VERTEX.itemsize)
+    kern, ref = [], []
+    for k in range(len(u)):
+        v = np.zeros((1, 4), layout.PATH_VERTEX)
+        set_camera_vertex(v, cam, u[k:k + 1])
+        set_vertex(v, 1, x1[k:k + 1], (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+        set_vertex(v, 2, m[k:k + 1], TILT_N, VTX_SPECULAR, sc.material_index("mirror"), prim=2)
+        set_vertex(v, 3, y[k:k + 1], (0, 1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=4, light=0)
+        xb = _path_buf(ctx, v[0])
+        ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, n * 32)
+        prg.probe_lens_new_proposals(ctx.queue, (n,), None, *ds.args(), np.uint32(5 + k), xb, np.float32(u[k, 0]),
+                                     np.float32(u[k, 1]), np.int32(4), rb, cb, np.int32(2), np.int32(n), scratch, ob)
+        out = np.empty((n, 2, 4), np.float32)
+        cl.enqueue_copy(ctx.queue, out, ob)
+        ys = np.empty((n, MAXV), layout.PATH_VERTEX)
+        cl.enqueue_copy(ctx.queue, ys, scratch)
+        ok = (out[:, 0, 3] == 1) & (out[:, 1, 2] > 0)
+        assert ok.sum() > 100
+        assert np.abs(ys[ok, 2]["p"][:, :3] - m[k]).max() < 1e-5  # the mirror point is held
+        uy = u[k] + out[ok, 0, :2].astype(np.float64)
+        ly = ys[ok, 3]["p"][:, :3].astype(np.float64)
+        x1y = ys[ok, 1]["p"][:, :3].astype(np.float64)
+        cy, _, my = tilted_target(cam, uy, ly)
+        cx, _, _ = tilted_target(cam, u[k:k + 1], y[k:k + 1])
+        assert np.abs(my - m[k]).max() < 1e-3  # the analytic mirror point of the new path is the held one
+        jy = _tilted_jacobian(x1y, my)
+        jx = _tilted_jacobian(x1[k:k + 1], m[k:k + 1])
+        kern.append(out[ok, 1, 2].astype(np.float64))
+        ref.append(cy * jy / (cx * jx))
+    return np.concatenate(kern), np.concatenate(ref)
+
+
+def test_lens_new_ratio_matches_target_with_fd_jacobian(ctx):
+    kern, ref = lens_new_ratios_vs_fd(ctx)
+    assert np.all(ref > 0)
+    np.testing.assert_allclose(kern, ref, rtol=2e-3)
+    assert np.std(np.log(ref)) > 0.01  # the ratios vary: the check has teeth
+
+
+def test_lens_new_ratio_check_detects_a_missing_jacobian(ctx):
+    kern, ref = lens_new_ratios_vs_fd(ctx, defines={"PMC_TEST_DROP_LENS_NEW_JACOBIAN": 1})
+    assert np.max(np.abs(kern / ref - 1)) > 1e-2
+
+
+# ---- (d) the Cornell box with lens="new" against the path-traced reference ------------------------------
+
+def test_cornell_box_agrees_with_new_lens(cbox_path):
+    """lens="new" on the Cornell box (12 seeds x S = 36 at 32², like the baseline's agreement test): agrees
+    with the path-traced reference, and the same images reject a reference 2 % darker or brighter."""
+    from test_pmc import _agreement_images, _assert_agrees
+    from pyrender_pmc.testing.agreement import power
+    imgs, ref = _agreement_images(pp.load_scene(cbox_path), seeds=12, S=36, lens="new")
+    _assert_agrees(imgs, ref)
+    assert power(imgs, ref, 0.98) and power(imgs, ref, 1.02)
