@@ -72,8 +72,14 @@ def test_caustic_class_signature():
     got = in_caustic_class([sig(4), sig(3), sig(5, v1=1), sig(6, ns=0), sig(6, em=1), sig(7, ns=3), 0])
     assert got.tolist() == [True, False, False, False, False, True, False]
     assert caustic_weights("constant", 0.0, 100, 1, 50)[:2] == (0.0, 1.0)
-    w_E, w_L, ne = caustic_weights("constant", 0.1, 100, 2, 20)
-    assert ne == pytest.approx(20) and w_E == pytest.approx(0.5) and w_E + w_L == 1
+    w_E, w_L, ne, ls = caustic_weights("constant", 0.1, 100, 2, 20)
+    assert ne == pytest.approx(20) and w_E == pytest.approx(0.5) and w_E + w_L == 1 and ls == 1
+    # the paper's R on both, light energies x N_L / N_expect: the same weighted light energy
+    pE, pL, _, pls = caustic_weights("paper", 0.1, 100, 2, 30)
+    assert pE == pL == pytest.approx(20 / 50) and pL * pls == pytest.approx(caustic_weights(
+        "constant", 0.1, 100, 2, 30)[1])
+    with pytest.raises(Exception, match="R_G2C > 0"):
+        caustic_weights("paper", 0.0, 100, 2, 30)
     with pytest.raises(Exception, match="not implemented"):
         caustic_weights("balance", 0.1, 100, 2, 20)
 
@@ -152,12 +158,13 @@ def lum(a):
     return a[..., :3] @ np.array([0.212671, 0.715160, 0.072169])
 
 
-def seed_measure_images(ds, mode, iterations, seed=3, planted=0.0, monkeypatch=None):
+def seed_measure_images(ds, mode, iterations, seed=3, planted=0.0, monkeypatch=None, weights="constant"):
     """Per outer iteration, the image the seeds alone estimate: every seed paid f R at its raster point
     (the flush) plus the split classes, divided by N_uniform — the expectation of the chains' deposits."""
     if planted:
         monkeypatch.setattr(PMCERE, "PLANTED_WEIGHT_ERROR", planted)
-    d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, **SEED_MEASURE[mode]), seed=seed)
+    d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, caustic_weights=weights, **SEED_MEASURE[mode]),
+               seed=seed)
     d.estimate_mean_energy()
     out, prev = [], 0.0
     for _ in range(iterations):
@@ -194,16 +201,20 @@ def _assert_seed_measure_agrees(imgs, ref):
     return tg, tc
 
 
-@pytest.mark.parametrize("mode", list(SEED_MEASURE))
+@pytest.mark.parametrize("mode", list(SEED_MEASURE) + ["caustics/paper"])
 def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
     """With fixed pools and seeds, the expected deposited energy per pixel (= the seeds' weighted energy,
     which the chains conserve) equals the stratified case's, i.e. the image."""
-    imgs, d = seed_measure_images(cbox_ds32, mode, 40)
+    mode, _, weights = mode.partition("/")
+    imgs, d = seed_measure_images(cbox_ds32, mode, 40, weights=weights or "constant")
     _assert_seed_measure_agrees(imgs, cbox_ref[1])
     if "caustics" in mode:
         st = d.pools[-1].stats()
         assert st["light_paths"] == 40 * d.set.n_caustics and 0 < st["seeds_kept"] <= st["candidates"]
-        assert 0 < d.w_E < 1 and d.w_E + d.w_L == pytest.approx(1.0)
+        if weights == "paper":
+            assert d.w_E == d.w_L and d.light_scale > 1
+        else:
+            assert 0 < d.w_E < 1 and d.w_E + d.w_L == pytest.approx(1.0)
 
 
 def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch):
@@ -214,13 +225,15 @@ def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("mode", ["variance", "caustics", "variance+caustics"])
+@pytest.mark.parametrize("mode", ["variance", "caustics", "variance+caustics", "variance+caustics/paper"])
 @pytest.mark.parametrize("r_mode", ["quantum", "count"])
 def test_chains_of_each_mode_agree_with_path_traced_reference(cbox_ref, mode, r_mode):
     from test_pmc import AGREE, _assert_agrees
     sc, ref = cbox_ref
+    mode, _, weights = mode.partition("/")
     imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=(RES, RES), seed=s, regeneration=mode,
-                               r_mode=r_mode, **{**AGREE, **MODES[mode]}).image for s in range(200, 208)])
+                               r_mode=r_mode, caustic_weights=weights or "constant",
+                               **{**AGREE, **MODES[mode]}).image for s in range(200, 208)])
     _assert_agrees(imgs, ref)
 
 

@@ -68,9 +68,10 @@ class PMCERE:
             raise PyrenderPMCError("the caustics pool shares the caustic class with the eye seeds' redistributed "
                                    "paths: pt_classes must not contain 'diffuse' or 'caustic'")
         if self.caustics_pool is not None:
-            caustic_weights(settings.caustic_weights, 0.0, 1, 1, 1)   # "not implemented" before any work
+            caustic_weights(settings.caustic_weights, 1.0, 1, 1, 1)   # "not implemented" before any work
         self.R_G2C = None
         self.w_E, self.w_L = 1.0, 0.0   # caustic-class weights (fixed after the pre-pass, before any seed)
+        self.light_scale = 1.0           # factor on the light seeds' energies ("paper" weights)
         self.e_d = None
         self.E_mean = None
         self.next_path_id = 0
@@ -134,10 +135,11 @@ class PMCERE:
         self.stats["E_mean"] = self.E_mean
         self.stats["e_d"] = self.e_d
         if self.caustics_pool is not None:
-            self.w_E, self.w_L, n_expect = caustic_weights(self.set.caustic_weights, self.R_G2C, self.n_pixels,
+            self.w_E, self.w_L, n_expect, self.light_scale = caustic_weights(self.set.caustic_weights, self.R_G2C, self.n_pixels,
                                                            self.set.n_uniform, self.set.n_caustics)
             self.w_L += self.PLANTED_WEIGHT_ERROR
-            self.stats.update({"caustic_w_E": self.w_E, "caustic_w_L": self.w_L, "N_expect": n_expect})
+            self.stats.update({"caustic_w_E": self.w_E, "caustic_w_L": self.w_L, "N_expect": n_expect,
+                               "caustic_light_scale": self.light_scale})
 
     # -- outer iteration ----------------------------------------------------------------------------
     def start_iteration(self):

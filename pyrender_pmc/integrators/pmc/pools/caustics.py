@@ -17,7 +17,10 @@ Weights (settings.caustic_weights), constants fixed before sampling:
               N_expect = R_G2C · N_pixels · N_uniform with R_G2C the share of the pre-pass's eye seeds in 𝒞.
               R_G2C = 0 (no eye seed found 𝒞 in the pre-pass) gives w_E = 0, w_L = 1: the light seeds
               alone estimate 𝒞 (unbiased; eye seeds in 𝒞 then carry R = 0).
-  "balance", "paper": not implemented (a clear error).
+  "paper":    the paper's literal R_caustics = N_expect/(N_L + N_expect) for both, with each light seed's
+              energy scaled by N_L/N_expect (the mean energy of one eye-found caustic seed), which makes
+              it unbiased; needs R_G2C > 0 (else a clear error).
+  "balance":  not implemented (a clear error).
 """
 from __future__ import annotations
 
@@ -39,12 +42,22 @@ def in_caustic_class(sig) -> np.ndarray:
 
 
 def caustic_weights(mode: str, R_G2C: float, n_pixels: int, n_uniform: int, n_L: int):
-    """(w_E, w_L, N_expect): the weights of eye seeds in 𝒞 and of light seeds."""
-    if mode != "constant":
-        raise PyrenderPMCError(f"caustic_weights={mode!r} is not implemented yet (available: 'constant')")
+    """(w_E, w_L, N_expect, light_scale): the weight of eye seeds in 𝒞, the weight of light seeds, and
+    the factor on the light seeds' energy (1: the N_L light seeds estimate N_uniform x the 𝒞 image)."""
     n_expect = float(R_G2C) * n_pixels * n_uniform
-    w_E = n_expect / (n_expect + n_L) if n_expect + n_L > 0 else 0.0
-    return w_E, 1.0 - w_E, n_expect
+    if mode == "constant":
+        w_E = n_expect / (n_expect + n_L) if n_expect + n_L > 0 else 0.0
+        return w_E, 1.0 - w_E, n_expect, 1.0
+    if mode == "paper":
+        # the paper's single R_caustics = N_expect / (N_add + N_expect) on both; unbiased only when each
+        # light seed carries the mean energy of one eye-found caustic seed, i.e. our light energies
+        # x N_L / N_expect (then w_L f = R_c f N_L / N_expect: the same product as "constant")
+        if not n_expect > 0:
+            raise PyrenderPMCError("caustic_weights='paper' needs R_G2C > 0 (the pre-pass found no eye seed "
+                                   "in the caustic class); use caustic_weights='constant'")
+        R_c = n_expect / (n_L + n_expect)
+        return R_c, R_c, n_expect, n_L / n_expect
+    raise PyrenderPMCError(f"caustic_weights={mode!r} is not implemented yet (available: 'constant', 'paper')")
 
 
 class CausticsPool(Pool):
@@ -61,7 +74,7 @@ class CausticsPool(Pool):
     def draw(self, s, driver):
         pop = driver.population
         ids = driver.new_path_ids(self.n_L)
-        scale = self.n_uniform / self.n_L
+        scale = self.n_uniform / self.n_L * driver.light_scale
         f, W, pos, cand = pop.trace_light(K.SEED_MODE_ENERGY, ids, np.zeros(self.n_L), None, scale)
         self.traced += self.n_L
         self.candidates += int(cand.sum())
