@@ -1,0 +1,283 @@
+"""Regeneration pools of PMC-ER-E (issue 9): the perceptual-variance pixel pool, the light-traced caustics
+pool and the weights that keep the image unbiased (docs/regeneration.md)."""
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import pyrender_pmc as pp
+from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
+from pyrender_pmc.integrators.pmc import constants as K
+from pyrender_pmc.integrators.pmc.pools import VariancePixelPool, caustic_weights, in_caustic_class, tvi
+from pyrender_pmc.scene.device import DeviceScene, camera_record
+
+from test_pmc_lens import CLIGHT, caustic_target, mirror_scene
+
+
+# ---- tvi and the perceptual-variance pool ------------------------------------------------------------
+
+def test_tvi_published_breakpoints():
+    # Ferwerda 1996 photopic: flat -0.72 below log L = -2.6, Weber (log L - 1.255) above 1.9
+    assert tvi(10 ** -4.0) == pytest.approx(10 ** -0.72)
+    assert tvi(10 ** -2.6) == pytest.approx(10 ** -0.72, rel=1e-3)
+    assert tvi(100.0) == pytest.approx(10 ** (2 - 1.255))
+    assert tvi(1.0) == pytest.approx(10 ** (0.65 ** 2.7 - 0.72))
+    # the published pieces meet to within 0.75 % at the upper breakpoint (0.6476 vs 0.645 in log10)
+    assert tvi(10 ** 1.9 * (1 - 1e-6)) == pytest.approx(tvi(10 ** 1.9 * (1 + 1e-6)), rel=7.5e-3)
+
+
+def _synthetic_track(rng, H=8, W=8, n=64):
+    mean = rng.uniform(0.1, 2.0, (H, W))
+    sd = rng.uniform(0.0, 1.0, (H, W))
+    sd[0, 0] = 0.0
+    return {"count": np.full((H, W), float(n)), "sum_lum": mean * n, "sum_lum2": (sd ** 2 + mean ** 2) * n,
+            "sum": np.zeros((H, W, 3))}, mean, sd
+
+
+def test_variance_pool_counts_follow_beta_and_R_sums_to_n_uniform():
+    rng = np.random.default_rng(1)
+    track, mean, sd = _synthetic_track(rng)
+    pool = VariancePixelPool(n_uniform=2, n_variance=4000, display_scale=50.0)
+    beta_want = sd ** 2 / tvi(50.0 * mean)
+    tot = np.zeros(mean.shape)
+    reps = 20
+    for _ in range(reps):
+        counts, R = pool.plan(rng, track, mean.shape)
+        np.testing.assert_allclose(pool.beta, beta_want, rtol=1e-9)
+        assert pool.beta[0, 0] == 0 and counts[0, 0] == 2
+        np.testing.assert_allclose(counts * R, 2.0)            # sum of R over a pixel's positions
+        assert counts.sum() == 2 * mean.size + 4000
+        tot += counts - 2
+    p = beta_want.ravel() / beta_want.sum()
+    exp = reps * 4000 * p
+    sel = exp > 5
+    chi2 = (((tot.ravel() - exp)[sel] ** 2) / exp[sel]).sum()
+    assert stats.chi2.sf(chi2, sel.sum() - 1) > 1e-4
+    assert pool.fix_display_scale(track) == 50.0
+
+
+def test_variance_pool_default_display_scale_maps_prepass_mean_to_100():
+    rng = np.random.default_rng(2)
+    track, mean, _ = _synthetic_track(rng)
+    pool = VariancePixelPool(1, 10)
+    assert pool.fix_display_scale(track) * mean.mean() == pytest.approx(100.0)
+
+
+# ---- the caustics pool -------------------------------------------------------------------------------
+
+def test_caustic_class_signature():
+    sig = lambda n, v1=0, ns=1, em=0: n | (K.PATH_SIG_V1_SPEC * v1) | (ns << K.PATH_SIG_NSPEC_SHIFT) | \
+        (K.PATH_SIG_INTERIOR_EMITTER * em)
+    got = in_caustic_class([sig(4), sig(3), sig(5, v1=1), sig(6, ns=0), sig(6, em=1), sig(7, ns=3), 0])
+    assert got.tolist() == [True, False, False, False, False, True, False]
+    assert caustic_weights("constant", 0.0, 100, 1, 50)[:2] == (0.0, 1.0)
+    w_E, w_L, ne, ls = caustic_weights("constant", 0.1, 100, 2, 20)
+    assert ne == pytest.approx(20) and w_E == pytest.approx(0.5) and w_E + w_L == 1 and ls == 1
+    # the paper's R on both, light energies x N_L / N_expect: the same weighted light energy
+    pE, pL, _, pls = caustic_weights("paper", 0.1, 100, 2, 30)
+    assert pE == pL == pytest.approx(20 / 50) and pL * pls == pytest.approx(caustic_weights(
+        "constant", 0.1, 100, 2, 30)[1])
+    with pytest.raises(Exception, match="R_G2C > 0"):
+        caustic_weights("paper", 0.0, 100, 2, 30)
+    with pytest.raises(Exception, match="not implemented"):
+        caustic_weights("balance", 0.1, 100, 2, 20)
+
+
+def test_light_pool_alone_equals_the_mirrored_irradiance():
+    """Floor + planar mirror + small light facing it (E D S L only): the caustics pool's seeds, splatted
+    with f / N_uniform at their raster points (no chains), against the analytic image."""
+    res = 16
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
+    drv = PMCERE(ds, PMCSettings(population=64, regeneration="caustics", n_caustics=200_000, n_uniform=1,
+                                 pt_classes=()), seed=5)
+    pool = drv.caustics_pool
+    reps = 12
+    imgs = np.zeros((reps, res, res))
+    for r in range(reps):
+        b = pool.draw(r, drv)
+        ix, iy = np.floor(b.positions[:, 0]).astype(int), np.floor(b.positions[:, 1]).astype(int)
+        np.add.at(imgs[r], (iy, ix), b.W)
+    assert pool.stats()["seeds_kept"] > 0
+    # analytic: per pixel, mean over the pixel and integral over the light of C(u, y)
+    rng = np.random.default_rng(7)
+    cam = camera_record(sc)[0]
+    n = 8192                    # (u, y) samples per pixel
+    area = float(np.linalg.norm(np.cross(CLIGHT[1] - CLIGHT[0], CLIGHT[3] - CLIGHT[0])))
+    ref = np.zeros((res, res))
+    for j in range(res):
+        u = np.stack([np.repeat(np.arange(res), n) + rng.random(res * n), j + rng.random(res * n)], -1)
+        y = CLIGHT[0] + rng.random((res * n, 1)) * (CLIGHT[1] - CLIGHT[0]) + \
+            rng.random((res * n, 1)) * (CLIGHT[3] - CLIGHT[0])
+        ref[j] = caustic_target(cam, u, y)[0].reshape(res, n).mean(1) * area
+    assert ref.max() > 0
+    # z-test per 4x4 region over the repetitions
+    B = 4
+    blk = imgs.reshape(reps, res // B, B, res // B, B).sum(axis=(2, 4))
+    rb = ref.reshape(res // B, B, res // B, B).sum(axis=(1, 3))
+    m, se = blk.mean(0), blk.std(0, ddof=1) / math.sqrt(reps)
+    lit = rb > 0.01 * rb.max()
+    z = (m[lit] - rb[lit]) / np.maximum(se[lit], 1e-3 * rb[lit])
+    assert np.all(np.abs(z) < stats.t.isf(1e-4 / lit.sum(), reps - 1)), (z, m, rb)
+    assert np.all(m[~lit] <= 0.02 * rb.max() + 3 * se[~lit])
+    print("light pool / analytic:", m.sum() / rb.sum(), "max abs z:", np.abs(z).max(), "lit blocks:", lit.sum())
+    # whole image within 2 %
+    assert m.sum() == pytest.approx(rb.sum(), rel=0.02)
+
+
+
+# ---- every mode estimates the image: the seed measure (no chains) and the chains ---------------------
+
+# chain renders (AGREE of test_pmc.py: n_uniform = 1)
+MODES = {"stratified": {}, "variance": dict(n_variance=1024), "caustics": dict(n_caustics=4096),
+         "variance+caustics": dict(n_variance=1024, n_caustics=4096)}
+# the seed-measure test: 4 positions per pixel per iteration (1 spp iterations of the eye-found caustic are
+# so skewed that 40 of them often miss it altogether) and 65536 light paths (power against a 5 % planted
+# weight error on the caustic: t = 6 to 10 at 40 iterations, |t| < 2.2 without it, seeds 3-5)
+SEED_MEASURE = {"stratified": dict(n_uniform=4), "variance": dict(n_uniform=4, n_variance=4096),
+                "caustics": dict(n_uniform=4, n_caustics=65536),
+                "variance+caustics": dict(n_uniform=4, n_variance=4096, n_caustics=65536)}
+RES = 32
+
+
+@pytest.fixture(scope="module")
+def cbox_ref(cbox_path):
+    from test_cbox_reference import load_reference
+    ref, _, _ = load_reference()
+    f = ref.shape[0] // RES
+    return pp.load_scene(cbox_path), ref.reshape(RES, f, RES, f, 3).mean(axis=(1, 3))
+
+
+@pytest.fixture(scope="module")
+def cbox_ds32(cbox_ref):
+    return DeviceScene(cbox_ref[0], pp.device.get_context(), resolution=(RES, RES))
+
+
+def lum(a):
+    return a[..., :3] @ np.array([0.212671, 0.715160, 0.072169])
+
+
+def seed_measure_images(ds, mode, iterations, seed=3, planted=0.0, monkeypatch=None, weights="constant"):
+    """Per outer iteration, the image the seeds alone estimate: every seed paid f R at its raster point
+    (the flush) plus the split classes, divided by N_uniform — the expectation of the chains' deposits."""
+    if planted:
+        monkeypatch.setattr(PMCERE, "PLANTED_WEIGHT_ERROR", planted)
+    d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, caustic_weights=weights, **SEED_MEASURE[mode]),
+               seed=seed)
+    d.estimate_mean_energy()
+    out, prev = [], 0.0
+    for _ in range(iterations):
+        d.start_iteration()
+        d.flush_unreached()
+        cur = d.image().astype(np.float64) * d.iterations
+        out.append(cur - prev)
+        prev = cur
+    return np.array(out), d
+
+
+def _t(samples, ref):
+    return (samples.mean() - ref) / (samples.std(ddof=1) / math.sqrt(len(samples)))
+
+
+CAUSTIC = (slice(29, 31), slice(20, 25))   # the caustic under the glass sphere at 32x32 (test_pmc.py)
+
+
+def _assert_seed_measure_agrees(imgs, ref):
+    K_ = len(imgs)
+    crit = stats.t.isf(1e-4, K_ - 1)
+    tg = _t(lum(imgs).mean(axis=(1, 2)), lum(ref).mean())
+    tc = _t(lum(imgs[:, CAUSTIC[0], CAUSTIC[1]]).mean(axis=(1, 2)), lum(ref[CAUSTIC]).mean())
+    # per 8x8 block, over 8 groups of iterations: a single 1-spp iteration of a 4x4 block is so skewed
+    # (rare eye-found caustics) that a χ² over t-statistics rejects even the stratified pool; 8x8 blocks
+    # of grouped iterations with a Bonferroni bound do not (600 iterations: global ratio 1.0014 variance,
+    # 1.0004 stratified)
+    g = lum(imgs).reshape(8, K_ // 8, 4, 8, 4, 8).mean(axis=(1, 3, 5))
+    rb = lum(ref).reshape(4, 8, 4, 8).mean(axis=(1, 3))
+    tb = (g.mean(0) - rb) / (g.std(0, ddof=1) / math.sqrt(8))
+    assert abs(tg) < crit, f"whole image t = {tg:.2f}"
+    assert abs(tc) < crit, f"caustic t = {tc:.2f}"
+    assert np.abs(tb).max() < stats.t.isf(1e-3 / 32, 7), f"block t {np.round(tb, 1)}"
+    return tg, tc
+
+
+@pytest.mark.parametrize("mode", list(SEED_MEASURE) + ["caustics/paper"])
+def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
+    """With fixed pools and seeds, the expected deposited energy per pixel (= the seeds' weighted energy,
+    which the chains conserve) equals the stratified case's, i.e. the image."""
+    mode, _, weights = mode.partition("/")
+    imgs, d = seed_measure_images(cbox_ds32, mode, 40, weights=weights or "constant")
+    _assert_seed_measure_agrees(imgs, cbox_ref[1])
+    if "caustics" in mode:
+        st = d.pools[-1].stats()
+        assert st["light_paths"] == 40 * d.set.n_caustics and 0 < st["seeds_kept"] <= st["candidates"]
+        if weights == "paper":
+            assert d.w_E == d.w_L and d.light_scale > 1
+        else:
+            assert 0 < d.w_E < 1 and d.w_E + d.w_L == pytest.approx(1.0)
+
+
+def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch):
+    imgs, d = seed_measure_images(cbox_ds32, "caustics", 40, planted=0.05, monkeypatch=monkeypatch)
+    assert d.w_E + d.w_L == pytest.approx(1.05)
+    with pytest.raises(AssertionError, match="caustic t"):
+        _assert_seed_measure_agrees(imgs, cbox_ref[1])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["variance", "caustics", "variance+caustics", "variance+caustics/paper"])
+@pytest.mark.parametrize("r_mode", ["quantum", "count"])
+def test_chains_of_each_mode_agree_with_path_traced_reference(cbox_ref, mode, r_mode):
+    from test_pmc import AGREE, _assert_agrees
+    sc, ref = cbox_ref
+    mode, _, weights = mode.partition("/")
+    imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=(RES, RES), seed=s, regeneration=mode,
+                               r_mode=r_mode, caustic_weights=weights or "constant",
+                               **{**AGREE, **MODES[mode]}).image for s in range(200, 208)])
+    _assert_agrees(imgs, ref)
+
+
+def test_light_seeds_are_stored_eye_first_in_the_camera_path_conventions(tmp_path):
+    """A recorded light seed of the mirror scene: camera, floor (D), mirror (S), light (L end vertex), the
+    camera vertex's ns the unit direction to x1, wo conventions (INSIDE clear), raster point = x1's
+    projection, header energy = the seed's W; and the β / count heatmaps of the variance pool."""
+    from pyrender_pmc import layout
+    res = 16
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
+    drv = PMCERE(ds, PMCSettings(population=64, regeneration="caustics", n_caustics=4096, pt_classes=()), seed=2)
+    drv.w_L = 0.25
+    b = drv.caustics_pool.draw(0, drv)
+    n = min(b.n, 64)
+    b.record(np.arange(n), np.arange(n), np.full(n, 0.25))
+    drv.population.sync()
+    h = drv.population.headers()[:n]
+    v = np.empty(drv.population.P * drv.maxv, layout.PATH_VERTEX)
+    drv.population.cl.enqueue_copy(drv.population.queue, v, drv.population.verts)
+    drv.population.sync()
+    v = v.reshape(drv.population.P, drv.maxv)[:n]
+    np.testing.assert_allclose(h["energy"], b.W[:n], rtol=1e-5)
+    assert np.all(h["n_vertices"] == 4) and np.all(h["pool"] == K.POOL_CAUSTICS) and np.all(h["R"] == 0.25)
+    assert np.all(h["path_class"] == K.PATH_CLASS_CAUSTIC)
+    np.testing.assert_allclose(np.stack([h["pixel_x"], h["pixel_y"]], -1), b.positions[:n])
+    assert np.all(v[:, 0]["flags"] == 1)                                   # VTX_CAMERA
+    assert np.all(v[:, 1]["flags"] == 2)                                   # floor: D, outside
+    assert np.all(v[:, 2]["flags"] & 4) and not np.any(v[:, 2]["flags"] & 16)  # mirror: S, reflected
+    assert np.all(v[:, 3]["flags"] == (8 | 2)) and np.all(v[:, 3]["light"] >= 0)
+    d = v[:, 1]["p"][:, :3] - v[:, 0]["p"][:, :3]
+    np.testing.assert_allclose(v[:, 0]["ns"][:, :3], d / np.linalg.norm(d, axis=1, keepdims=True), atol=1e-5)
+    assert np.allclose(v[:, 1]["p"][:, 1], 0, atol=1e-4) and np.allclose(v[:, 2]["p"][:, 1], 3.0, atol=1e-4)
+    # chains run on them (the caustics perturbation moves E D S L)
+    r = pp.render(sc, method="pmc-er-e", resolution=(res, res), seed=1, population=256, mutations=4, S=1,
+                  regeneration="caustics", n_caustics=4096, pt_classes=())
+    assert r.stats["caustic_tried"] > 0 and r.stats["pools"]["caustics"]["seeds_kept"] > 0
+
+
+def test_variance_pool_maps_are_written(tmp_path):
+    rng = np.random.default_rng(3)
+    track, mean, _ = _synthetic_track(rng)
+    pool = VariancePixelPool(1, 100)
+    pool.plan(rng, track, mean.shape)
+    paths = pool.save_maps(tmp_path / "v")
+    assert sorted(p.name for p in paths) == ["v_beta.exr", "v_beta.png", "v_counts.exr", "v_counts.png"]
+    np.testing.assert_allclose(pp.read_image(tmp_path / "v_counts.exr")[..., 0], pool.counts)
