@@ -1,4 +1,4 @@
-"""Command line: ``pyrender-pmc render | devices | info``."""
+"""Command line: ``pyrender-pmc render | scenes | devices | info``."""
 from __future__ import annotations
 
 import argparse
@@ -32,10 +32,38 @@ def _outputs(out: str):
     return base.with_suffix(".exr"), base.with_suffix(".png")
 
 
+def _scene_arg(scene):
+    """A scene file, the name of a bundled scene (``pyrender-pmc scenes``), or None (the Cornell box)."""
+    from .resources import resolve_scene
+    return resolve_scene(scene) if scene else default_scene()
+
+
+def cmd_scenes(a) -> int:
+    import os
+    from .resources import bundled_scenes, missing_assets, scene_assets, scene_dir
+    from .scene.mesh import ENV_VAR
+    print(f"bundled scenes in {scene_dir()}:")
+    any_missing = False
+    for name, f in bundled_scenes().items():
+        files = {f} | {f.parent / n for n in scene_assets(f) if (f.parent / n).is_file()}
+        size = sum(p.stat().st_size for p in files)
+        miss = missing_assets(f)
+        n = len(scene_assets(f))
+        state = (f"assets: all {n} found" if not miss and n else "self-contained" if not n
+                 else f"assets: {len(miss)} of {n} MISSING ({', '.join(miss[:3])}{', ...' if len(miss) > 3 else ''})")
+        any_missing |= bool(miss)
+        print(f"  {name:12s} {f.name:18s} {size / 1e6:6.2f} MB  {state}")
+    if any_missing:
+        print(f"missing assets: point {ENV_VAR} at the folder that holds them (a repository clone has them "
+              f"under scenes/<name>/; now {ENV_VAR}={os.environ.get(ENV_VAR, '')!r})")
+    print("render one with: pyrender-pmc render NAME -o OUT")
+    return 0
+
+
 def cmd_render(a) -> int:
     from .api import render
     from .scene.loader import load_scene
-    scene_path = a.scene or default_scene()
+    scene_path = _scene_arg(a.scene)
     scene = load_scene(scene_path)
     extra = {}
     spp = None if a.time is not None else a.spp
@@ -90,7 +118,7 @@ def cmd_info(a) -> int:
     import numpy as np
     from .accel.bvh import build_bvh
     from .scene.loader import load_scene
-    scene = load_scene(a.scene or default_scene())
+    scene = load_scene(_scene_arg(a.scene))
     bvh = build_bvh(scene.positions)
     c = scene.camera
     print(f"scene: {scene.source}")
@@ -115,7 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="log device choice and kernel builds")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a scene (default: the bundled Cornell box)")
-    r.add_argument("scene", nargs="?", help="scene file (.json); default: bundled cornell-box")
+    r.add_argument("scene", nargs="?", help="scene file (.json, .pbrt, .gltf/.glb) or the name of a bundled scene "
+                   "(see 'pyrender-pmc scenes'); default: the bundled cornell-box")
     r.add_argument("-o", "--output", default="render", help="output name: writes NAME.exr (linear) and NAME.png (sRGB)")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--spp", type=int, default=None, help="samples per pixel for --method pt (default 64)")
@@ -143,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_render)
     d = sub.add_parser("devices", help="list OpenCL devices")
     d.set_defaults(func=cmd_devices)
+    sc = sub.add_parser("scenes", help="list the bundled scenes, their size and whether their assets are found")
+    sc.set_defaults(func=cmd_scenes)
     i = sub.add_parser("info", help="scene statistics: triangles, BVH, lights, camera")
     i.add_argument("scene", nargs="?")
     i.set_defaults(func=cmd_info)

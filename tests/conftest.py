@@ -39,6 +39,21 @@ def each_ctx(request):
     return get_context(request.param)
 
 
+@pytest.fixture(scope="session")
+def mitsuba_variant():
+    """The Mitsuba variant the peer tests use, chosen without risking this process: every candidate is
+    first probed by a tiny render in a subprocess (pyrender_pmc.interop.mitsuba.choose_variant; the
+    verdict is cached). PYRENDER_PMC_MITSUBA_VARIANT forces one. Skips, with the probes' reasons, when
+    mitsuba is missing or no variant can render."""
+    pytest.importorskip("mitsuba")
+    from pyrender_pmc.interop import mitsuba as pm
+    v, why = pm.choose_variant()
+    if v is None:
+        pytest.skip(why)
+    pm.set_variant(v)
+    return v
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

@@ -19,11 +19,19 @@ values are bounded in practice (roulette renormalises beta to ~1, MIS bounds the
 so the K per-seed block means are close to normal even in the caustic, where single samples are
 rare and ~60x brighter than the mean; K = 16 gives the variance estimate 30 degrees of freedom.
 
-The second test shows the statistic has power: our images with the light radiance scaled by 1.05
-(exactly 1.05 x the same-seed image, the radiance being linear in Le and the single light's pmf being
-1), and our images mirrored left-right, must be rejected with p < 1e-6.
+The statistic has power: our images with the light radiance scaled by 1.05 (exactly 1.05 x the
+same-seed image, the radiance being linear in Le and the single light's pmf being 1), and our images
+mirrored left-right, must be rejected with p < 1e-6; ``test_smallest_bias_detected`` measures the
+smallest scale f (of 1.005, 1.01, 1.015, ...; f and 1/f) rejected at p < 1e-6 and holds it to DETECTED.
 
-Run: ``python -m pytest -m peer`` (about a minute on 2 CPU cores).
+Budgets (``peer_budget``): "full" (256 spp per seed image; Mitsuba's JIT variants) and "small" (128
+spp; the default on ``scalar_rgb``, whose 64^2 x 128 spp image takes ~3.5 s on 2 cores). Measured on
+the small budget (scalar_rgb, 2026-12-16): a 1 % light scale is rejected (p = 7e-15), 0.5 % is not
+(p = 0.017); the full budget has twice the samples, so at least that power. The region tests are much
+weaker: the caustic mean's standard error is ~4 % at the small budget, so only a caustic bias of
+~15 % would fail its p > 1e-3 test on its own (the blocks covering it still enter the chi^2).
+
+Run: ``python -m pytest -m peer`` (about a minute on 2 CPU cores, llvm or scalar).
 """
 from __future__ import annotations
 
@@ -38,9 +46,23 @@ pytestmark = pytest.mark.peer
 RES = 64
 BLOCK = 8
 K = 16
-SPP = 256
 PILOT_SEED = 10_000
 ALPHA = 1e-3
+ENV_BUDGET = "PYRENDER_PMC_PEER_BUDGET"
+# spp per seed image: "full" for Mitsuba's JIT variants, "small" (the default on scalar variants, about
+# 3x slower per sample than llvm on 2 cores) keeps the default test run within CI's time
+SPP = {"full": 256, "small": 128}
+# the smallest light scale (and its inverse) that the block chi^2 rejects at p < 1e-6 (module docstring)
+DETECTED = {"full": 1.01, "small": 1.01}
+
+
+def peer_budget(variant: str) -> str:
+    """``PYRENDER_PMC_PEER_BUDGET`` (full|small), else small on Mitsuba's scalar variants, full otherwise."""
+    import os
+    b = os.environ.get(ENV_BUDGET) or ("small" if variant.startswith("scalar") else "full")
+    if b not in ("full", "small"):
+        raise ValueError(f"{ENV_BUDGET}={b!r}: expected 'full' or 'small'")
+    return b
 
 
 def block_means(img: np.ndarray, b: int = BLOCK) -> np.ndarray:
@@ -131,15 +153,17 @@ def _sphere_hit_mask(scene, res):
 
 
 @pytest.fixture(scope="module")
-def renders(cbox_path):
+def renders(cbox_path, mitsuba_variant):
     import pyrender_pmc
     from pyrender_pmc.interop import mitsuba as pm
+    budget = peer_budget(mitsuba_variant)
+    spp = SPP[budget]
     scene = pyrender_pmc.load_scene(cbox_path)
-    ours = np.stack([pyrender_pmc.render(scene, spp=SPP, resolution=(RES, RES), seed=1 + k).image
+    ours = np.stack([pyrender_pmc.render(scene, spp=spp, resolution=(RES, RES), seed=1 + k).image
                      for k in range(K)])
-    pilot = pyrender_pmc.render(scene, spp=SPP, resolution=(RES, RES), seed=PILOT_SEED).image
-    ms = pm.load(scene, resolution=(RES, RES), spp=SPP)
-    ref = np.stack([pm.render(ms, spp=SPP, seed=1 + k) for k in range(K)])
+    pilot = pyrender_pmc.render(scene, spp=spp, resolution=(RES, RES), seed=PILOT_SEED).image
+    ms = pm.load(scene, resolution=(RES, RES), spp=spp, variant=mitsuba_variant)
+    ref = np.stack([pm.render(ms, spp=spp, seed=1 + k) for k in range(K)])
     # caustic: bright floor pixels below the sphere's image in the pilot render
     lum = pilot.mean(axis=2)
     hit = _sphere_hit_mask(scene, RES)
@@ -148,7 +172,14 @@ def renders(cbox_path):
     win[rows.max() + 1:, max(cols.min() - 4, 0):cols.max() + 5] = True
     win &= ~hit
     caustic = win & (lum > 2.0 * np.median(lum[win]))
-    return dict(scene=scene, ours=ours, ref=ref, caustic=caustic, variant=mi.variant())
+    return dict(scene=scene, ours=ours, ref=ref, caustic=caustic, variant=mi.variant(), budget=budget, spp=spp)
+
+
+@pytest.fixture(autouse=True)
+def _record_variant(request, renders):
+    """The variant and budget each test ran with, in the junit report (checked by test_peer_mitsuba_scalar)."""
+    request.node.user_properties.append(("mitsuba_variant", renders["variant"]))
+    request.node.user_properties.append(("peer_budget", renders["budget"]))
 
 
 def test_handedness(renders):
@@ -161,7 +192,7 @@ def test_handedness(renders):
 def test_cornell_box_matches_mitsuba(renders):
     ours, ref = renders["ours"], renders["ref"]
     chi2, dof, p, z = chi2_blocks(ours, ref)
-    msg = [f"variant {renders['variant']}, K={K} seeds x {SPP} spp, {RES}^2",
+    msg = [f"variant {renders['variant']} ({renders['budget']} budget), K={K} seeds x {renders['spp']} spp, {RES}^2",
            f"blocks: chi2={chi2:.1f} dof={dof} p={p:.3g} max|z|={np.abs(z).max():.2f}"]
     full = np.ones(ours.shape[1:3], bool)
     res_all = region_test(ours, ref, full)
@@ -176,6 +207,24 @@ def test_cornell_box_matches_mitsuba(renders):
     assert p > ALPHA, text
     assert np.all(res_all[4] > ALPHA), text
     assert np.all(res_c[4] > ALPHA), text
+
+
+def smallest_detected(ours, ref, chi2_fn, factors=(1.005, 1.01, 1.015, 1.02, 1.03, 1.04, 1.05, 1.07, 1.1)):
+    """(smallest light scale f > 1 of ``factors`` whose images f x ours the block chi^2 rejects at
+    p < 1e-6, {f: p}). Also tried below 1 (1/f) so both signs of the bias are covered."""
+    ps = {}
+    for f in factors:
+        ps[f] = max(chi2_fn(ours * f, ref)[2], chi2_fn(ours / f, ref)[2])
+    hit = [f for f in factors if ps[f] < 1e-6]
+    return (min(hit) if hit else None), ps
+
+
+def test_smallest_bias_detected(renders):
+    """The power claim of the module docstring, measured on these very images."""
+    f, ps = smallest_detected(renders["ours"], renders["ref"], chi2_blocks)
+    print(f"{renders['budget']} budget: smallest detected light scale {f}; "
+          + " ".join(f"{k}:{v:.2g}" for k, v in ps.items()))
+    assert f is not None and f <= DETECTED[renders["budget"]], (f, ps)
 
 
 @pytest.mark.parametrize("wrong", ["light_x1.05", "mirrored"])

@@ -19,8 +19,15 @@ the glass, and the floor under the head (the head's shadow and caustic, the box 
 of the 320x240 image from scenes/dragon/README.md, glass pixels removed). Primary-hit masks come from a
 ray cast through the pixel centres (Mitsuba's ``ray_intersect``: geometry only, not the compared images).
 
-Sizes (2 shared cores; the file runs in about 1.5 min): pbrt box 64^2, K = 16 x 256 spp, 8x8 blocks;
-dragon 32x24, K = 24 x 2048 spp, 4x4 blocks. The dragon's per-seed block means are averages of
+Sizes (2 shared cores; the file runs in about 1.5 min on llvm_ad_rgb, 2.2 min on scalar_rgb): pbrt box
+64^2, K = 16 x 256 spp ("full" budget, JIT variants) or 128 spp ("small", the default on scalar_rgb),
+8x8 blocks; dragon 32x24, K = 24 x 2048 (full) or 1024 (small) spp, 4x4 blocks.
+
+Power (``test_smallest_bias_detected``: the smallest light scale f, f and 1/f, rejected at p < 1e-6 by
+the block chi^2), measured on the small budget (scalar_rgb, 2026-12-16): pbrt box 1.5 % (1 %: p = 2e-4),
+dragon 1 % (p = 5e-12; 0.5 %: p = 4e-5); the full budget has twice the samples. Region tests are weaker:
+standard errors of the means ~4 % (pbrt caustic, dragon glass) to ~5 % (under the head) at the small
+budget, so a region bias alone would need ~15-20 % to fail them. The dragon's per-seed block means are averages of
 16 x 2048 samples; null splits (Mitsuba vs Mitsuba and ours vs ours, 300 random 16/16 splits of 32
 seeds, 4x4 blocks) rejected 2-5 % at 5 % and 0.3-2.3 % at 1 %, so the normal approximation holds.
 
@@ -36,22 +43,25 @@ import pytest
 mi = pytest.importorskip("mitsuba")
 scipy_stats = pytest.importorskip("scipy.stats")
 
-from test_peer_mitsuba import ALPHA, block_means, hotelling_q, region_test, welch_z  # noqa: E402
+from test_peer_mitsuba import (ALPHA, block_means, hotelling_q, peer_budget, region_test,  # noqa: E402
+                               smallest_detected, welch_z)
 
 pytestmark = pytest.mark.peer
 
 REPO = Path(__file__).resolve().parents[1]
 PBRT_SPECULAR = REPO.parent / "shared/scenes/pbrt/cornell-box/cornell-box-specular.pbrt"
 DRAGON = REPO / "scenes" / "dragon" / "dragon.json"
-DRAGON_MESH = REPO.parent / "shared/scenes/meshes/stanford_dragon_100k.ply"
+DRAGON_MESH = REPO / "scenes" / "dragon" / "stanford_dragon_100k.ply"
 PILOT_SEED = 10_000
 POWER_P = 1e-6
 
-# name: (path, (W, H), block, K, spp, grey)
+# name: (path, (W, H), block, K, {budget: spp}, grey); budgets as in test_peer_mitsuba.peer_budget
 CONFIG = {
-    "cbox-specular": (PBRT_SPECULAR, (64, 64), 8, 16, 256, False),
-    "dragon": (DRAGON, (32, 24), 4, 24, 2048, True),
+    "cbox-specular": (PBRT_SPECULAR, (64, 64), 8, 16, {"full": 256, "small": 128}, False),
+    "dragon": (DRAGON, (32, 24), 4, 24, {"full": 2048, "small": 1024}, True),
 }
+# smallest light scale (and inverse) rejected at p < 1e-6 by the block chi^2, per scene and budget
+DETECTED = {"cbox-specular": {"full": 1.015, "small": 1.015}, "dragon": {"full": 1.01, "small": 1.01}}
 
 
 def chi2_blocks(ours, ref, block):
@@ -66,6 +76,16 @@ def chi2_blocks(ours, ref, block):
 def delta_transmission_mask(ms, w, h):
     """(h, w) bool: the primary ray through each pixel centre hits a dielectric (delta transmission)."""
     sensor = ms.sensors()[0]
+    if mi.variant().startswith("scalar"):  # one ray at a time
+        glass = [sh for sh in ms.shapes() if mi.has_flag(sh.bsdf().flags(), mi.BSDFFlags.DeltaTransmission)]
+        hit = np.zeros((h, w), bool)
+        for j in range(h):
+            for i in range(w):
+                ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f((i + 0.5) / w, (j + 0.5) / h),
+                                           mi.Point2f(0.5, 0.5))
+                si = ms.ray_intersect(ray)
+                hit[j, i] = bool(si.is_valid()) and any(si.shape == sh for sh in glass)
+        return hit
     y, x = np.mgrid[0:h, 0:w]
     pos = mi.Point2f(((x + 0.5) / w).ravel().astype(np.float32), ((y + 0.5) / h).ravel().astype(np.float32))
     ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
@@ -77,27 +97,29 @@ def delta_transmission_mask(ms, w, h):
     return hit.reshape(h, w)
 
 
-def _render_both(scene, res, k, spp):
+def _render_both(scene, res, k, spp, variant):
     import pyrender_pmc
     from pyrender_pmc.interop import mitsuba as pm
     ours = np.stack([pyrender_pmc.render(scene, spp=spp, resolution=res, seed=1 + i).image
                      for i in range(k)])
-    ms = pm.load(scene, resolution=res, spp=spp)
+    ms = pm.load(scene, resolution=res, spp=spp, variant=variant)
     ref = np.stack([pm.render(ms, spp=spp, seed=1 + i) for i in range(k)])
     return ours, ref, ms
 
 
 @pytest.fixture(scope="module", params=list(CONFIG))
-def renders(request):
+def renders(request, mitsuba_variant):
     import pyrender_pmc
     name = request.param
     path, res, block, k, spp, grey = CONFIG[name]
+    budget = peer_budget(mitsuba_variant)
+    spp = spp[budget]
     if not path.exists():
-        pytest.skip(f"{path} not present")
+        pytest.skip(f"{path} not present (shared pbrt data beside the repository)")
     if name == "dragon" and not DRAGON_MESH.exists():
-        pytest.skip(f"{DRAGON_MESH} not present")
+        pytest.fail(f"{DRAGON_MESH} missing: it is part of the repository (scenes/dragon)")
     scene = pyrender_pmc.load_scene(path)
-    ours, ref, ms = _render_both(scene, res, k, spp)
+    ours, ref, ms = _render_both(scene, res, k, spp, mitsuba_variant)
     w, h = res
     glass = delta_transmission_mask(ms, w, h)
     regions = {"image": np.ones((h, w), bool)}
@@ -121,7 +143,14 @@ def renders(request):
             assert np.allclose(img[..., 0], img[..., 1]) and np.allclose(img[..., 0], img[..., 2])
         ours, ref = ours[..., :1], ref[..., :1]
     return dict(name=name, scene=scene, ours=ours, ref=ref, block=block, k=k, spp=spp, res=res,
-                regions=regions, variant=mi.variant())
+                regions=regions, variant=mi.variant(), budget=budget)
+
+
+@pytest.fixture(autouse=True)
+def _record_variant(request, renders):
+    """The variant and budget each test ran with, in the junit report (checked by test_peer_mitsuba_scalar)."""
+    request.node.user_properties.append(("mitsuba_variant", renders["variant"]))
+    request.node.user_properties.append(("peer_budget", renders["budget"]))
 
 
 def test_handedness(renders):
@@ -144,7 +173,7 @@ def test_matches_mitsuba(renders):
     ours, ref, block = renders["ours"], renders["ref"], renders["block"]
     chi2, dof, p, z = chi2_blocks(ours, ref, block)
     w, h = renders["res"]
-    msg = [f"{renders['name']}: variant {renders['variant']}, K={renders['k']} seeds x {renders['spp']} spp, "
+    msg = [f"{renders['name']}: variant {renders['variant']} ({renders['budget']} budget), K={renders['k']} seeds x {renders['spp']} spp, "
            f"{w}x{h}, {block}x{block} blocks",
            f"blocks: chi2={chi2:.1f} dof={dof} chi2/dof={chi2 / dof:.3f} p={p:.3g} "
            f"max|z|={np.abs(z).max():.2f} (negative z: {np.count_nonzero(z < 0)} of {z.size})"]
@@ -159,6 +188,15 @@ def test_matches_mitsuba(renders):
     assert p > ALPHA, text
     for rname, r in results.items():
         assert np.all(r[4] > ALPHA), f"{rname}\n{text}"
+
+
+def test_smallest_bias_detected(renders):
+    """The power claim of the module docstring, measured on these very images."""
+    f, ps = smallest_detected(renders["ours"], renders["ref"],
+                              lambda a, b: chi2_blocks(a, b, renders["block"]))
+    print(f"{renders['name']} {renders['budget']} budget: smallest detected light scale {f}; "
+          + " ".join(f"{k}:{v:.2g}" for k, v in ps.items()))
+    assert f is not None and f <= DETECTED[renders["name"]][renders["budget"]], (f, ps)
 
 
 @pytest.mark.parametrize("wrong", ["light_x1.05", "mirrored"])

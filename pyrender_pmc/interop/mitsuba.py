@@ -34,12 +34,42 @@ Mapping, in short:
 """
 from __future__ import annotations
 
+import glob
+import hashlib
+import json
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 
 from ..scene.types import (MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE, MAT_MIRROR, MAT_NULL_BSDF,
                            Scene)
 
+log = logging.getLogger("pyrender_pmc")
+
 DEFAULT_VARIANTS = ("llvm_ad_rgb", "scalar_rgb")
+ENV_VARIANT = "PYRENDER_PMC_MITSUBA_VARIANT"
+PROBE_VERSION = 1          # bump when the probe changes (invalidates cached verdicts)
+PROBE_TIMEOUT = 180.0      # seconds; a probe that hangs counts as failed
+
+# A tiny render of Mitsuba's own Cornell box, in a child process: a variant can pass set_variant() and
+# still abort the process on its first render (llvm_ad_rgb against an LLVM it was not built for, e.g.
+# Debian's libLLVM-15: "LLVM ERROR: Cannot select ... fminimum", SIGABRT), so only a render tells.
+_PROBE_CODE = r"""
+import sys
+import numpy as np
+import mitsuba as mi
+mi.set_variant(sys.argv[1])
+d = mi.cornell_box()
+d["sensor"]["film"]["width"] = d["sensor"]["film"]["height"] = 8
+d["sensor"]["sampler"]["sample_count"] = 4
+img = np.array(mi.render(mi.load_dict(d)), dtype=np.float32)
+assert img.shape[:2] == (8, 8) and np.all(np.isfinite(img)) and img.mean() > 0, "bad probe image"
+print("PROBE-OK", mi.variant())
+"""
 
 
 def available() -> bool:
@@ -51,24 +81,120 @@ def available() -> bool:
         return False
 
 
-def set_variant(variant: str | None = None) -> str:
-    """Select a Mitsuba variant (default: ``llvm_ad_rgb`` if it loads, else ``scalar_rgb``); returns it."""
-    import mitsuba as mi
-    if variant is not None:
-        if mi.variant() != variant:
-            mi.set_variant(variant)
-        return variant
-    cur = mi.variant()
-    if cur in DEFAULT_VARIANTS:
-        return cur
-    err = None
-    for v in DEFAULT_VARIANTS:
+def _cache_file() -> Path:
+    root = os.environ.get("PYRENDER_PMC_CACHE")
+    root = Path(root).expanduser() if root else Path.home() / ".cache" / "pyrender_pmc"
+    return root / "mitsuba_variants.json"
+
+
+def _probe_key(variant: str) -> str:
+    """What the verdict depends on: the Mitsuba and Dr.Jit builds, the interpreter, the environment
+    variables that steer Dr.Jit's library search, and which libLLVM files the system has."""
+    import importlib.metadata as md
+    vers = []
+    for dist in ("mitsuba", "drjit"):
         try:
-            mi.set_variant(v)
-            return v
-        except Exception as e:  # llvm variant without libLLVM
-            err = e
-    raise RuntimeError(f"no usable Mitsuba variant among {DEFAULT_VARIANTS}: {err}")
+            vers.append(f"{dist}={md.version(dist)}")
+        except Exception:
+            vers.append(f"{dist}=?")
+    env = [f"{k}={os.environ.get(k, '')}" for k in ("DRJIT_LIBLLVM_PATH", "LD_LIBRARY_PATH",
+                                                      "DRJIT_NUM_THREADS")]
+    libs = sorted({f for pat in ("/usr/lib/libLLVM*.so*", "/usr/lib/*/libLLVM*.so*", "/usr/lib64/libLLVM*.so*",
+                                 "/usr/lib/llvm-*/lib/libLLVM*.so*", "/usr/local/lib/libLLVM*",
+                                 "/opt/homebrew/opt/llvm/lib/libLLVM*") for f in glob.glob(pat)})
+    raw = json.dumps([PROBE_VERSION, variant, sys.executable, vers, env, libs])
+    return hashlib.sha1(raw.encode()).hexdigest()
+
+
+def _read_cache() -> dict:
+    try:
+        return json.loads(_cache_file().read_text())
+    except Exception:
+        return {}
+
+
+def _write_cache(key: str, verdict: dict) -> None:
+    f = _cache_file()
+    try:
+        f.parent.mkdir(parents=True, exist_ok=True)
+        data = _read_cache()
+        data[key] = verdict
+        tmp = f.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(data, indent=1))
+        os.replace(tmp, f)
+    except OSError as e:  # an unwritable cache only costs a re-probe next time
+        log.debug("mitsuba: cannot write the variant cache %s: %s", f, e)
+
+
+_VERDICTS: dict = {}
+
+
+def probe_variant(variant: str, use_cache: bool = True) -> tuple[bool, str]:
+    """(works, reason): renders an 8x8 Cornell box with ``variant`` in a subprocess (so that a variant
+    that aborts the process cannot take the caller with it). Verdicts are cached in memory and in
+    ``$PYRENDER_PMC_CACHE/mitsuba_variants.json`` (default ``~/.cache/pyrender_pmc``), keyed by the
+    Mitsuba/Dr.Jit versions, the interpreter, ``DRJIT_LIBLLVM_PATH``/``LD_LIBRARY_PATH`` and the
+    libLLVM files present."""
+    key = _probe_key(variant)
+    if use_cache:
+        if key in _VERDICTS:
+            return _VERDICTS[key]
+        c = _read_cache().get(key)
+        if isinstance(c, dict) and "ok" in c:
+            _VERDICTS[key] = (bool(c["ok"]), str(c.get("reason", "")))
+            return _VERDICTS[key]
+    try:
+        p = subprocess.run([sys.executable, "-c", _PROBE_CODE, variant], capture_output=True, text=True,
+                           timeout=PROBE_TIMEOUT)
+        ok = p.returncode == 0 and "PROBE-OK" in p.stdout
+        if ok:
+            reason = f"a test render with {variant} succeeded"
+        else:
+            lines = [ln for ln in (p.stderr + p.stdout).strip().splitlines() if ln.strip()]
+            first_err = next((ln for ln in lines if "ERROR" in ln or "Error" in ln), lines[-1] if lines else "")
+            how = (f"killed by signal {-p.returncode}" if p.returncode < 0 else f"exit status {p.returncode}")
+            reason = f"a test render with {variant} failed ({how}): {first_err.strip()[:300]}"
+    except subprocess.TimeoutExpired:
+        ok, reason = False, f"a test render with {variant} did not finish in {PROBE_TIMEOUT:.0f} s"
+    _VERDICTS[key] = (ok, reason)
+    _write_cache(key, {"ok": ok, "reason": reason, "variant": variant})
+    return ok, reason
+
+
+def choose_variant(variant: str | None = None) -> tuple[str | None, str]:
+    """(variant or None, reason). Explicit choice first: the ``variant`` argument, else the environment
+    variable ``PYRENDER_PMC_MITSUBA_VARIANT``; an explicit variant is probed too and, if it cannot run,
+    gives None with the reason (no fallback overrides an explicit choice). Otherwise the first of
+    ``DEFAULT_VARIANTS`` (``llvm_ad_rgb``, ``scalar_rgb``) that Mitsuba offers and that passes
+    :func:`probe_variant`."""
+    import mitsuba as mi
+    explicit = variant or os.environ.get(ENV_VARIANT) or None
+    offered = set(mi.variants())
+    cands = [explicit] if explicit else list(DEFAULT_VARIANTS)
+    reasons = []
+    for v in cands:
+        if v not in offered:
+            reasons.append(f"{v}: not a variant of this Mitsuba build (has {', '.join(sorted(offered))})")
+            continue
+        ok, why = probe_variant(v)
+        if ok:
+            src = f"{ENV_VARIANT}={v}" if explicit and not variant else ("requested" if explicit else "default")
+            return v, f"{v} ({src}; {why})" + (f"; skipped {'; '.join(reasons)}" if reasons else "")
+        reasons.append(why)
+    return None, "no usable Mitsuba variant: " + "; ".join(reasons)
+
+
+def set_variant(variant: str | None = None) -> str:
+    """Select a Mitsuba variant that has been seen to render (:func:`choose_variant`) and return it.
+    Raises RuntimeError with the probes' reasons when none can run."""
+    import mitsuba as mi
+    v, why = choose_variant(variant)
+    if v is None:
+        raise RuntimeError(why)
+    if mi.variant() != v:
+        mi.set_variant(v)
+    log.info("mitsuba: %s", why)
+    return v
 
 
 def _rgb(v):
@@ -104,8 +230,10 @@ def _mesh(mi, name, pos, nrm, bsdf, emission):
         props["emitter"] = mi.load_dict({"type": "area", "radiance": _rgb(emission)})
     mesh = mi.Mesh(name, 3 * t, t, props, has_vertex_normals=has_n, has_vertex_texcoords=False)
     params = mi.traverse(mesh)
-    params["vertex_positions"] = mi.Float(np.ascontiguousarray(pos, np.float32).ravel())
-    params["faces"] = mi.UInt32(np.arange(3 * t, dtype=np.uint32))
+    # the buffers' own types (mi.Float on JIT variants, dr.scalar.ArrayXf on scalar ones) take numpy
+    F, U = type(params["vertex_positions"]), type(params["faces"])
+    params["vertex_positions"] = F(np.ascontiguousarray(pos, np.float32).ravel())
+    params["faces"] = U(np.arange(3 * t, dtype=np.uint32))
     if has_n:
         n = np.array(nrm, np.float32)
         ng = np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0])
@@ -113,7 +241,7 @@ def _mesh(mi, name, pos, nrm, bsdf, emission):
         flat = ~np.any(n.reshape(t, 9) != 0, axis=1)
         n[flat] = ng[flat, None, :]
         n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-30)
-        params["vertex_normals"] = mi.Float(n.ravel())
+        params["vertex_normals"] = F(np.ascontiguousarray(n, np.float32).ravel())
     params.update()
     return mesh
 
