@@ -1,4 +1,5 @@
-"""The built wheel carries the kernel sources and the bundled scenes, and renders from outside the tree."""
+"""The built wheel carries the kernel sources and the bundled scenes with their assets, and renders every
+bundled scene from outside the tree (no ../shared, no PYRENDER_PMC_ASSETS)."""
 import os
 import subprocess
 import sys
@@ -32,6 +33,12 @@ def test_wheel_contents(wheel):
     kernels_in_wheel = {n[len("pyrender_pmc/kernels/"):] for n in names if n.startswith("pyrender_pmc/kernels/")
                         and n.endswith((".h", ".cl"))}
     assert kernels_in_repo == kernels_in_wheel
+    for f in ("pyrender_pmc/scenes/dragon/dragon.json", "pyrender_pmc/scenes/dragon/stanford_dragon_100k.ply",
+              "pyrender_pmc/scenes/dragon/LICENSE-stanford-dragon.txt", "pyrender_pmc/scenes/room/room.pbrt",
+              "pyrender_pmc/scenes/room/LICENSE.txt", "pyrender_pmc/scenes/room/models/Mesh000.ply",
+              "pyrender_pmc/scenes/room/textures/cherry-wood-texture.tga"):
+        assert f in names, f"{f} missing from {wheel.name}"
+    assert wheel.stat().st_size < 12e6, f"wheel is {wheel.stat().st_size / 1e6:.1f} MB"
     meta = [n for n in names if n.endswith("entry_points.txt")]
     assert meta and "pyrender-pmc = pyrender_pmc.cli:main" in zipfile.ZipFile(wheel).read(meta[0]).decode()
 
@@ -48,8 +55,31 @@ def test_installed_wheel_renders_outside_the_tree(wheel, tmp_path):
         "from pyrender_pmc.cli import default_scene\n"
         "res = pyrender_pmc.render(pyrender_pmc.load_scene(default_scene()), spp=1, resolution=(16, 16))\n"
         "assert res.image.mean() > 0\n"
+        "names = sorted(r.bundled_scenes())\n"
+        "assert names == ['cornell-box', 'dragon', 'room'], names\n"
+        "import numpy as np, warnings\n"
+        "warnings.simplefilter('ignore')\n"
+        "for n, f in r.bundled_scenes().items():\n"
+        f"    assert str(f).startswith({str(target)!r}), f\n"
+        "    assert not r.missing_assets(f), (n, r.missing_assets(f))\n"
+        "    img = pyrender_pmc.render(pyrender_pmc.load_scene(f), spp=1, resolution=(16, 12)).image\n"
+        "    assert np.isfinite(img).all() and img.mean() > 0, n\n"
+        "    print('rendered', n)\n"
         "print('ok', r.kernel_dir())\n")
     env = dict(os.environ, PYTHONPATH=str(target))
+    env.pop("PYRENDER_PMC_ASSETS", None)
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "ok" in p.stdout
+    for n in ("cornell-box", "dragon", "room"):
+        assert f"rendered {n}" in p.stdout
+    # the CLI: a bundled scene by name, and the listing
+    cli = [sys.executable, "-m", "pyrender_pmc.cli"]
+    p = subprocess.run(cli + ["scenes"], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert p.returncode == 0, p.stderr
+    for n in ("cornell-box", "dragon", "room"):
+        assert n in p.stdout and "MISSING" not in p.stdout, p.stdout
+    p = subprocess.run(cli + ["render", "dragon", "--spp", "1", "--resolution", "16x12", "-q", "-o",
+                              str(tmp_path / "dragon")], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert (tmp_path / "dragon.exr").is_file() and (tmp_path / "dragon.png").is_file()
