@@ -7,12 +7,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .device import get_context
-from .errors import PyrenderPMCError
+from .errors import PyrenderPMCError, RenderInterrupted
+from .options import METHODS  # noqa: F401  (re-exported)
 from .scene.device import DeviceScene
 
 log = logging.getLogger("pyrender_pmc")
 
-METHODS = ("pt", "pmc-er-e")
 
 
 @dataclass
@@ -47,7 +47,9 @@ def render(scene, method: str = "pt", spp: int | None = None, time: float | None
     """Render a scene.
 
     ``scene``: a :class:`~pyrender_pmc.scene.types.Scene`, or a path / dict for :func:`load_scene`.
-    ``spp`` samples per pixel, or ``time`` seconds (whichever is given; default 16 spp).
+    ``spp`` samples per pixel, or ``time`` seconds (whichever is given; default 16 spp). The common
+    options are validated by :func:`pyrender_pmc.options.validate` (errors name the option), the scene by
+    :func:`pyrender_pmc.options.validate_scene`.
     ``resolution`` (w, h) overrides the camera's. ``device``: see :mod:`pyrender_pmc.device`.
     Ctrl-C stops the render and returns what was rendered so far (``result.interrupted``).
 
@@ -61,20 +63,18 @@ def render(scene, method: str = "pt", spp: int | None = None, time: float | None
     from .scene.types import Scene
     from .integrators.path import PathTracer
 
-    if method not in METHODS:
-        raise PyrenderPMCError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
+    from .options import validate, validate_scene
+    opt = validate(method, spp=spp, time=time, resolution=resolution, seed=seed, max_segments=max_segments,
+                   rr_start=rr_start, batch_seconds=batch_seconds)
+    spp, time, resolution, seed = opt.spp, opt.time, opt.resolution, opt.seed
+    max_segments, rr_start, batch_seconds = opt.max_segments, opt.rr_start, opt.batch_seconds
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
+    validate_scene(scene)
     if method == "pmc-er-e":
         return _render_pmc(scene, time, resolution, device, seed, max_segments, rr_start, progress, pmc_options)
     if pmc_options:
         raise PyrenderPMCError(f"unknown option(s) for method 'pt': {', '.join(sorted(pmc_options))}")
-    if spp is not None and time is not None:
-        raise PyrenderPMCError("give either spp or time, not both")
-    if spp is None and time is None:
-        spp = 16
-    if spp is not None and int(spp) <= 0:
-        raise PyrenderPMCError(f"spp must be positive, got {spp}")
     t_setup = _time.perf_counter()
     ctx = get_context(device)
     ds = DeviceScene(scene, ctx, resolution=resolution, max_segments=max_segments, rr_start=rr_start)
@@ -123,7 +123,7 @@ def render(scene, method: str = "pt", spp: int | None = None, time: float | None
             bar.close()
     render_seconds = _time.perf_counter() - t_start
     if pt.samples_per_pixel == 0:
-        raise PyrenderPMCError("interrupted before the first sample")
+        raise RenderInterrupted("interrupted before the first sample: no image")
     mean, var, nonfinite, rays = pt.read()
     if nonfinite:
         log.warning("%d samples were not finite (NaN/inf) and were dropped as zero", nonfinite)

@@ -6,7 +6,7 @@ import logging
 import sys
 from pathlib import Path
 
-from .errors import PyrenderPMCError
+from .errors import PyrenderPMCError, RenderInterrupted
 
 
 def default_scene() -> Path:
@@ -60,17 +60,47 @@ def cmd_scenes(a) -> int:
     return 0
 
 
+def _check_writable(exr: Path, png: Path) -> None:
+    """Fail before rendering when the outputs cannot be written (not after minutes of work)."""
+    import os
+    parent = exr.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise PyrenderPMCError(f"cannot create the output folder {parent}: {e.strerror or e}") from None
+    if not parent.is_dir():
+        raise PyrenderPMCError(f"cannot write {exr}: {parent} is not a folder")
+    for f in (exr, png):
+        if f.is_dir():
+            raise PyrenderPMCError(f"cannot write {f}: it is a folder")
+        if (f.exists() and not os.access(f, os.W_OK)) or not os.access(parent, os.W_OK | os.X_OK):
+            raise PyrenderPMCError(f"cannot write {f}: permission denied")
+
+
 def cmd_render(a) -> int:
     from .api import render
+    from .options import validate, validate_exposure
     from .scene.loader import load_scene
-    scene_path = _scene_arg(a.scene)
-    scene = load_scene(scene_path)
-    extra = {}
     spp = None if a.time is not None else a.spp
     if a.method == "pmc-er-e":
         if a.spp is not None:
             raise PyrenderPMCError("--spp is for --method pt; pmc-er-e's budget is --S/--T/--population (or --time)")
         spp = None
+    elif spp is None and a.time is None:
+        spp = 64
+    # the common options, checked before any work (the same function api.render uses)
+    try:
+        validate(a.method, spp=spp, time=a.time, resolution=a.resolution, seed=a.seed,
+                 max_segments=a.max_segments)
+        validate_exposure(a.exposure)
+    except PyrenderPMCError as e:
+        raise PyrenderPMCError(str(e).replace("spp ", "--spp ", 1) if str(e).startswith("spp ") else str(e)) from None
+    exr, png = _outputs(a.output)
+    _check_writable(exr, png)
+    scene_path = _scene_arg(a.scene)
+    scene = load_scene(scene_path)
+    extra = {}
+    if a.method == "pmc-er-e":
         for k in ("population", "mutations", "eliminate", "S", "T", "spp_estimate", "n_uniform", "lens",
                   "regeneration", "adapt_alpha"):
             v = getattr(a, k)
@@ -80,15 +110,15 @@ def cmd_render(a) -> int:
             extra["radii"] = tuple(a.radii)
         if a.perturbations is not None:
             extra["perturbations"] = tuple(a.perturbations)
-    elif spp is None and a.time is None:
-        spp = 64
     res = render(scene, method=a.method, spp=spp, time=a.time,
                  resolution=a.resolution, device=a.device, seed=a.seed, max_segments=a.max_segments,
                  progress=not a.quiet, **extra)
-    exr, png = _outputs(a.output)
-    exr.parent.mkdir(parents=True, exist_ok=True)
-    res.save(exr)
-    res.save(png, exposure=a.exposure)
+    for f, kw in ((exr, {}), (png, {"exposure": a.exposure})):
+        try:
+            res.save(f, **kw)
+        except (OSError, RuntimeError) as e:
+            reason = (getattr(e, "strerror", None) or str(e)).strip() or type(e).__name__
+            raise PyrenderPMCError(f"cannot write {f}: {reason}") from None
     st = res.stats
     if a.method == "pt":
         what = (f"{st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
@@ -185,6 +215,14 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO if a.verbose else logging.WARNING, format="%(message)s")
     try:
         return a.func(a)
+    except RenderInterrupted as e:
+        print(f"pyrender-pmc: {e}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        # Ctrl-C outside the sampling loop (scene loading, BVH, kernel build): nothing was rendered
+        print("pyrender-pmc: interrupted during start-up (scene loading / kernel build): no image written",
+              file=sys.stderr)
+        return 130
     except PyrenderPMCError as e:
         print(f"pyrender-pmc: error: {e}", file=sys.stderr)
         return 2

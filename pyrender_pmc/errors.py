@@ -33,3 +33,7 @@ class KernelBuildError(PyrenderPMCError, RuntimeError):
 
 class DeviceError(PyrenderPMCError, RuntimeError):
     """No usable OpenCL device, or the requested one does not exist."""
+
+
+class RenderInterrupted(PyrenderPMCError):
+    """Ctrl-C before the first sample was rendered: there is no image (the CLI exits with 130)."""

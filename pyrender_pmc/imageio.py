@@ -20,6 +20,8 @@ def srgb_to_linear(x: np.ndarray) -> np.ndarray:
 
 def write_image(path, image: np.ndarray, exposure: float = 0.0) -> Path:
     """Write an HxWx3 linear image. ``.exr``: float32 linear; ``.png``: sRGB, scaled by 2**exposure."""
+    from .options import validate_exposure
+    exposure = validate_exposure(exposure)
     import OpenImageIO as oiio
     path = Path(path)
     img = np.ascontiguousarray(image, np.float32)
@@ -36,7 +38,13 @@ def write_image(path, image: np.ndarray, exposure: float = 0.0) -> Path:
     spec = oiio.ImageSpec(img.shape[1], img.shape[0], img.shape[2], fmt)
     out = oiio.ImageOutput.create(str(path))
     if out is None or not out.open(str(path), spec):
-        raise PyrenderPMCError(f"{path}: cannot write image ({oiio.geterror()})")
+        reason = ((out.geterror() if out is not None else "") or oiio.geterror() or "").strip()
+        if not reason:
+            import os
+            parent = path.parent if str(path.parent) else Path(".")
+            reason = ("the folder does not exist" if not parent.is_dir() else
+                      "permission denied" if not os.access(parent, os.W_OK) else "unknown OpenImageIO error")
+        raise PyrenderPMCError(f"{path}: cannot write image ({reason})")
     ok = out.write_image(data)
     out.close()
     if not ok:

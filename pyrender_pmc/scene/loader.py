@@ -94,6 +94,11 @@ def load_scene(path_or_dict, assets=None, *, camera=None) -> Scene:
     elif isinstance(path_or_dict, (str, os.PathLike)):
         path = Path(path_or_dict)
         ext = path.suffix.lower()
+        if path.is_dir():
+            found = sorted(p.name for p in path.iterdir() if p.suffix.lower() in (".json", ".pbrt", ".gltf", ".glb"))
+            raise SceneError("is a folder, not a scene file (a .json, .pbrt, .gltf or .glb file"
+                             + (f"; this folder has: {', '.join(found[:5])}" if found else "") + ")",
+                             file=str(path_or_dict))
         if ext == ".pbrt":            # docs/formats.md
             from ..interop.pbrt import load_pbrt
             return load_pbrt(path, assets=assets)

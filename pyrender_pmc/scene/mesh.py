@@ -41,11 +41,16 @@ def resolve(ctx: Ctx, name: str, folders: list, field: str) -> Path:
     if p.is_absolute():
         if p.is_file():
             return p
+        if p.is_dir():
+            raise ctx.error(f"mesh file '{name}' is a folder, not a mesh file", field)
         raise ctx.error(f"mesh file '{name}' not found (absolute path)", field)
     for folder in folders:
         cand = folder / p
         if cand.is_file():
             return cand
+    dirs = [folder / p for folder in folders if (folder / p).is_dir()]
+    if dirs:
+        raise ctx.error(f"mesh file '{name}' is a folder, not a mesh file: {os.path.abspath(dirs[0])}", field)
     listing = "".join(f"\n  {os.path.abspath(f)}" for f in folders)
     raise ctx.error(f"mesh file '{name}' not found; searched:{listing}\n"
                     f"hint: set {ENV_VAR} to the folder that holds it (several folders: separate "
@@ -53,16 +58,44 @@ def resolve(ctx: Ctx, name: str, folders: list, field: str) -> Path:
                     field)
 
 
+def _format_problem(path: Path):
+    """A reason when the file's bytes cannot be the format its suffix names (cheap header checks,
+    before trimesh, whose errors on garbage are misleading), else None."""
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(84)
+    except OSError as e:
+        return f"cannot open it ({e.strerror or e})"
+    if size == 0:
+        return "the file is empty"
+    ext = path.suffix.lower()
+    if ext == ".ply" and not head.startswith(b"ply"):
+        return "not a PLY file (it does not start with 'ply')"
+    if ext == ".stl":
+        n = int.from_bytes(head[80:84], "little") if len(head) == 84 else -1
+        if not (n >= 0 and size == 84 + 50 * n) and not head.lstrip().lower().startswith(b"solid"):
+            return (f"neither a binary STL (its size {size} is not 84 + 50 x the {n} triangles its header "
+                    "declares) nor an ASCII STL (it does not start with 'solid')")
+    return None
+
+
 def load_mesh(ctx: Ctx, path: Path, field: str, shape_label: str, smooth=None) -> Tris:
     """Load a mesh file as triangles. ``smooth``: None = use the file's vertex normals if it has
     them, True = file normals or (if none) area-weighted vertex normals, False = flat."""
     import trimesh  # imported lazily: ~0.5 s, only scenes with mesh files need it
 
+    bad = _format_problem(path)
+    if bad:
+        raise ctx.error(f"cannot read mesh file '{path}' for shape {shape_label}: {bad}", field)
     try:
         loaded = trimesh.load(str(path), process=False)
+    except ImportError as e:  # trimesh falls back to decoding unknown bytes as text with optional modules
+        raise ctx.error(f"cannot read mesh file '{path}' for shape {shape_label}: not a valid "
+                        f"{path.suffix or 'mesh'} file (trimesh could not parse it; {e})", field) from None
     except Exception as e:  # trimesh raises many types for bad/unsupported files
-        raise ctx.error(f"cannot read mesh file '{path}' for shape {shape_label}: "
-                        f"{type(e).__name__}: {e}", field) from None
+        raise ctx.error(f"cannot read mesh file '{path}' for shape {shape_label}: not a valid "
+                        f"{path.suffix or 'mesh'} file ({type(e).__name__}: {e})", field) from None
     parts = list(_parts(trimesh, loaded))
     if not parts or sum(len(g.faces) for g, _ in parts) == 0:
         raise ctx.error(f"mesh file '{path}' (shape {shape_label}) contains no triangles", field)

@@ -1,0 +1,168 @@
+"""The common render options, validated in one place (issue 11) for :func:`pyrender_pmc.render` (every
+method) and the ``pyrender-pmc render`` command: a bad value is refused with an error naming the option,
+never coerced or rendered as a black, NaN or endless image. The PMC-specific options (population, S, T,
+radii, ...) are validated by the PMC settings (pyrender_pmc/integrators/pmc).
+
+:func:`validate_scene` checks what a scene hands to the float32 kernels: every value representable in
+float32, emitted radiance small enough for the film's second moment, no coincident emitters.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .errors import PyrenderPMCError, SceneError
+
+METHODS = ("pt", "pmc-er-e")
+DEFAULT_SPP = 16
+MAX_RESOLUTION = 1 << 15          # per side
+SEED_LIMIT = 1 << 32              # Philox is keyed with a 32-bit seed (kernels/common/rng.h)
+MAX_SEGMENTS_LIMIT = 1024
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+# the film accumulates per-sample squares in float32 (kernels/film.h): a sample of ~1.8e19 overflows its
+# square; radiance up to 1e18 leaves a factor of 18 for the BSDF / pdf ratios of a path
+MAX_RADIANCE = 1e18
+MAX_EXPOSURE = 64.0               # stops; 2**64 x radiance still fits float32 for any sane image
+
+
+class OptionError(PyrenderPMCError, ValueError):
+    """A render option is invalid; the message names the option."""
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    method: str
+    spp: Optional[int]
+    time: Optional[float]
+    resolution: Optional[tuple]
+    seed: int
+    max_segments: Optional[int]
+    rr_start: Optional[int]
+    batch_seconds: float
+
+
+def _integer(name, x, lo=None, hi=None):
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Integral):
+        raise OptionError(f"{name} must be an integer, got {x!r}")
+    v = int(x)
+    if lo is not None and v < lo:
+        raise OptionError(f"{name} must be >= {lo}, got {v}")
+    if hi is not None and v > hi:
+        raise OptionError(f"{name} must be <= {hi}, got {v}")
+    return v
+
+
+def _positive_real(name, x):
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real):
+        raise OptionError(f"{name} must be a number of seconds, got {x!r}")
+    v = float(x)
+    if not math.isfinite(v) or v <= 0:
+        raise OptionError(f"{name} must be a positive finite number, got {v}")
+    return v
+
+
+def validate(method="pt", spp=None, time=None, resolution=None, seed=0, max_segments=None, rr_start=None,
+             batch_seconds=0.25) -> RenderOptions:
+    """The validated common options (spp defaults to 16 for 'pt' when neither spp nor time is given)."""
+    if method not in METHODS:
+        raise OptionError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
+    if spp is not None and method != "pt":
+        raise OptionError(f"spp is an option of method 'pt'; {method}'s budget is S/T/population (or time)")
+    if spp is not None and time is not None:
+        raise OptionError("give either spp or time, not both")
+    if spp is not None:
+        spp = _integer("spp", spp, lo=1, hi=(1 << 31) - 1)
+    if time is not None:
+        time = _positive_real("time", time)
+    if method == "pt" and spp is None and time is None:
+        spp = DEFAULT_SPP
+    if resolution is not None:
+        if isinstance(resolution, (str, bytes)) or not hasattr(resolution, "__len__") or len(resolution) != 2:
+            raise OptionError(f"resolution must be (width, height), got {resolution!r}")
+        resolution = (_integer("resolution width", resolution[0], 1, MAX_RESOLUTION),
+                       _integer("resolution height", resolution[1], 1, MAX_RESOLUTION))
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or not 0 <= int(seed) < SEED_LIMIT:
+        raise OptionError(f"seed must be an integer in [0, 2**32) (the kernels' random numbers are keyed by a "
+                          f"32-bit seed; larger seeds would be truncated silently), got {seed!r}")
+    seed = int(seed)
+    if max_segments is not None:
+        max_segments = _integer("max_segments", max_segments, 1, MAX_SEGMENTS_LIMIT)
+    if rr_start is not None:
+        rr_start = _integer("rr_start", rr_start, 0)
+    batch_seconds = _positive_real("batch_seconds", batch_seconds)
+    return RenderOptions(method, spp, time, resolution, seed, max_segments, rr_start, batch_seconds)
+
+
+def validate_exposure(exposure) -> float:
+    if isinstance(exposure, (bool, np.bool_)) or not isinstance(exposure, numbers.Real) \
+            or not math.isfinite(float(exposure)) or abs(float(exposure)) > MAX_EXPOSURE:
+        raise OptionError(f"exposure must be a finite number of stops in [-{MAX_EXPOSURE:g}, {MAX_EXPOSURE:g}], "
+                          f"got {exposure!r}")
+    return float(exposure)
+
+
+def _shape_of_triangle(scene, i: int) -> str:
+    for s in scene.shapes:
+        if s.first_triangle <= i < s.first_triangle + s.n_triangles:
+            return s.name
+    return f"triangle {i}"
+
+
+def validate_scene(scene) -> None:
+    """Refuse scene values the float32 kernels would turn into a silently wrong image."""
+    src = scene.source
+    for name in ("positions", "normals", "spheres", "tri_emission"):
+        a = getattr(scene, name, None)
+        if a is None or np.asarray(a).size == 0:
+            continue
+        a = np.asarray(a)
+        bad = ~np.isfinite(a.astype(np.float32))
+        if bad.any():
+            i = int(np.argwhere(bad)[0][0])
+            where = f" (shape '{_shape_of_triangle(scene, i)}')" if name in ("positions", "normals", "tri_emission") else ""
+            raise SceneError(f"{int(bad.sum())} value(s) are NaN or outside the float32 range (|x| <= 3.4e38), "
+                             f"first at row {i}{where}: {a[i].tolist()}", file=src, field=name)
+    em = np.asarray(scene.tri_emission, np.float64)
+    if em.size and em.max() > MAX_RADIANCE:
+        i = int(np.argmax(em.max(axis=1)))
+        raise SceneError(f"emitted radiance {em[i].max():.3g} of shape '{_shape_of_triangle(scene, i)}' exceeds "
+                         f"{MAX_RADIANCE:g}: per-sample squares would overflow the float32 second moment "
+                         "(variance NaN/inf); scale the scene's radiance down", file=src, field="emission")
+    for m in scene.materials:
+        for f in ("albedo", "ior", "alpha", "eta", "k"):
+            v = getattr(m, f, None)
+            if v is not None and not np.all(np.isfinite(np.asarray(v, np.float64).astype(np.float32))):
+                raise SceneError(f"material '{m.name}': {f} = {v} is NaN or outside the float32 range",
+                                 file=src, field=f"materials.{m.name}.{f}")
+    _check_coincident_emitters(scene)
+
+
+def _check_coincident_emitters(scene) -> None:
+    """Two emitting triangles with the same three vertices (a quad and its flipped copy, the usual way to
+    fake a two-sided light) are refused: a ray hits only one of them (the watertight test reports the
+    first in BVH order) while light sampling picks either, so the two estimators see different scenes."""
+    em = np.asarray(scene.tri_emission)
+    idx = np.flatnonzero(em.max(axis=1) > 0)
+    if idx.size < 2:
+        return
+    tri = np.asarray(scene.positions, np.float32).reshape(-1, 3, 3)[idx]
+    # order-independent key: the three vertices sorted lexicographically
+    order = np.lexsort((tri[:, :, 2], tri[:, :, 1], tri[:, :, 0]), axis=1)
+    key = np.take_along_axis(tri, order[:, :, None], axis=1).reshape(idx.size, 9)
+    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+    if np.all(counts == 1):
+        return
+    dup_keys = key[first[counts > 1]]
+    pairs = []
+    for k in dup_keys[:3]:
+        same = idx[np.all(key == k, axis=1)]
+        pairs.append(" and ".join(f"triangle {int(t)} of shape '{_shape_of_triangle(scene, int(t))}'" for t in same))
+    n = int(np.sum(counts[counts > 1] - 1))
+    raise SceneError(f"{n} emitting triangle(s) coincide with another emitting triangle ({'; '.join(pairs)}): "
+                     "coincident emitters are not supported (a ray hits only one of them while light sampling "
+                     "picks either). For a light that emits on both sides use one two-sided emitter (pbrt's "
+                     "AreaLightSource 'twosided'; the JSON format has one-sided emitters only)", file=scene.source, field="shapes")
