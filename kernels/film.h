@@ -1,11 +1,12 @@
 /* Films.
- *  - The per-pixel film: sum and sum of squares of the per-sample estimates, per channel, plus a
- *    sample count. Each pixel is written by exactly one work-item per launch, so the same seed gives a
+ *  - The per-pixel film: sum and sum of squares of the per-sample estimates, per channel, plus (in
+ *    sum.w) the count of non-finite samples, dropped as zero (pt.cl; the host knows the sample count). Each pixel is written by exactly one work-item per launch, so the same seed gives a
  *    bitwise-equal image on the same device.
  *  - The splat film: deposits at arbitrary pixels (light tracing, energy redistribution) by float
  *    atomic add (kernels/common/atomics.h). Concurrent adds land in an unspecified order, so images
  *    from the same seed are equal up to the order of float summation, not bitwise.
- * Layout of both: float4 per pixel, row-major, row 0 at the top; .w unused (sum) / luminance (sum2).
+ * Layout of both: float4 per pixel, row-major, row 0 at the top; per-pixel film .w: non-finite sample
+ * count (sum), unused (sum2); splat film .w unused.
  */
 #ifndef PYRENDER_PMC_FILM_H
 #define PYRENDER_PMC_FILM_H

@@ -142,27 +142,60 @@ def validate_scene(scene) -> None:
 
 
 def _check_coincident_emitters(scene) -> None:
-    """Two emitting triangles with the same three vertices (a quad and its flipped copy, the usual way to
-    fake a two-sided light) are refused: a ray hits only one of them (the watertight test reports the
-    first in BVH order) while light sampling picks either, so the two estimators see different scenes."""
+    """Emitting triangles that overlap a coplanar emitting triangle (a quad and its flipped copy, the usual
+    way to fake a two-sided light, whatever their diagonals) are refused: a ray hits only one of the
+    coincident surfaces (whichever the traversal reports first) while light sampling picks either, so the
+    camera, BSDF-sampling and light-sampling estimators see different scenes and the image is silently
+    wrong (issue 11: emitter and room too dark)."""
     em = np.asarray(scene.tri_emission)
     idx = np.flatnonzero(em.max(axis=1) > 0)
     if idx.size < 2:
         return
-    tri = np.asarray(scene.positions, np.float32).reshape(-1, 3, 3)[idx]
-    # order-independent key: the three vertices sorted lexicographically
-    order = np.lexsort((tri[:, :, 2], tri[:, :, 1], tri[:, :, 0]), axis=1)
-    key = np.take_along_axis(tri, order[:, :, None], axis=1).reshape(idx.size, 9)
-    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
-    if np.all(counts == 1):
+    tri = np.asarray(scene.positions, np.float64).reshape(-1, 3, 3)[idx]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(n, axis=1)
+    ok = area2 > 0
+    n[ok] /= area2[ok, None]
+    # canonical sign: first non-negligible component positive
+    lead = np.argmax(np.abs(n) > 1e-6, axis=1)
+    sgn = np.sign(n[np.arange(len(n)), lead])
+    sgn[sgn == 0] = 1
+    n *= sgn[:, None]
+    d = np.einsum("ij,ij->i", n, tri[:, 0])
+    scale = max(float(np.abs(tri).max()), 1e-30)
+    key = np.round(np.concatenate([n, (d / scale)[:, None]], axis=1) * 1e5).astype(np.int64)
+    _, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    bary = np.array([[1 / 3, 1 / 3, 1 / 3], [0.6, 0.2, 0.2], [0.2, 0.6, 0.2], [0.2, 0.2, 0.6]])
+    found = []
+    for g in np.flatnonzero(np.bincount(inv) > 1):
+        members = np.flatnonzero((inv == g) & ok)
+        if members.size < 2:
+            continue
+        T = tri[members]
+        pts = np.einsum("pk,tkc->tpc", bary, T)            # (m, 4, 3) sample points of each triangle
+        nn = n[members[0]]
+        # barycentric coordinates of every point of triangle a in every triangle b (same plane)
+        e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
+        for a in range(members.size):
+            rel = pts[a][None, :, :] - T[:, 0][:, None, :]            # (m, 4, 3)
+            den = np.einsum("c,mc->m", nn, np.cross(e1, e2))
+            u = np.einsum("c,mpc->mp", nn, np.cross(rel, e2[:, None, :])) / den[:, None]
+            v = np.einsum("c,mpc->mp", nn, np.cross(e1[:, None, :], rel)) / den[:, None]
+            inside = (u > 1e-6) & (v > 1e-6) & (u + v < 1 - 1e-6)
+            inside[a] = False
+            hit = np.flatnonzero(inside.any(axis=1))
+            if hit.size:
+                found.append((int(idx[members[a]]), int(idx[members[hit[0]]])))
+                if len(found) >= 3:
+                    break
+        if len(found) >= 3:
+            break
+    if not found:
         return
-    dup_keys = key[first[counts > 1]]
-    pairs = []
-    for k in dup_keys[:3]:
-        same = idx[np.all(key == k, axis=1)]
-        pairs.append(" and ".join(f"triangle {int(t)} of shape '{_shape_of_triangle(scene, int(t))}'" for t in same))
-    n = int(np.sum(counts[counts > 1] - 1))
-    raise SceneError(f"{n} emitting triangle(s) coincide with another emitting triangle ({'; '.join(pairs)}): "
-                     "coincident emitters are not supported (a ray hits only one of them while light sampling "
-                     "picks either). For a light that emits on both sides use one two-sided emitter (pbrt's "
-                     "AreaLightSource 'twosided'; the JSON format has one-sided emitters only)", file=scene.source, field="shapes")
+    pairs = "; ".join(f"triangle {i} of shape '{_shape_of_triangle(scene, i)}' and triangle {j} of shape "
+                      f"'{_shape_of_triangle(scene, j)}'" for i, j in found)
+    raise SceneError(f"emitting triangles overlap coplanar emitting triangles ({pairs}): coincident emitters "
+                     "are not supported (a ray hits only one of them while light sampling picks either). For a "
+                     "light that emits on both sides use one two-sided emitter (pbrt's AreaLightSource "
+                     "'twosided'; the JSON format has one-sided emitters only)", file=scene.source, field="shapes")

@@ -114,13 +114,15 @@ typedef struct {
 /* Per-path header. Vertices of path i are vertices[i * MAX_PATH_VERTICES + j],
  * j = 0 is the camera vertex, written eye-first. */
 typedef struct {
-    float4 f;          /* contribution f / p of the whole path (rgb), w = luminance */
+    float4 f;          /* at a seed: rgb energy e_k / P(k), w = W (seed.cl); after a mutation: the path's
+                        * colour (rgb), w = its scalar target value (mutate.cl) */
     float  pixel_x;    /* raster position of the camera ray */
     float  pixel_y;
     int    n_vertices; /* camera vertex included */
     int    pool;       /* which regeneration pool produced it (0 = stratified pixel pool) */
     float  R;          /* regeneration weight R carried into every deposit */
-    float  energy;     /* remaining energy of a population member */
+    float  energy;     /* the seed's energy W (luminance; seed.cl), read by the host when it seeds a member;
+                        * not decremented by the mutations */
     int    pad0, pad1;
 } PathHeader;
 
@@ -135,7 +137,8 @@ typedef struct {
     uint   chain_id_lo;   /* unique id of the current chain (random-number key) */
     uint   chain_id_hi;
     float  deposited;     /* energy this member has deposited (luminance), for conservation checks */
-    int    applicable;    /* 1 when the current path has a suitable form for the lens perturbation */
+    int    applicable;    /* which perturbation the current path's form admits (mutate.cl): PERTURB_LENS,
+                           * PERTURB_CAUSTIC, or 0 for neither */
     float4 stats;         /* this inner step: tried, accepted, energy moved off the pixel, unused */
 } MemberState;
 

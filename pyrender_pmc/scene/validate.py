@@ -48,6 +48,9 @@ def check_keys(ctx: Ctx, d, field: str, allowed, required=()) -> dict:
     return d
 
 
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
 def is_number(x) -> bool:
     return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
 
@@ -59,6 +62,8 @@ def number(ctx: Ctx, x, field: str, lo=None, hi=None, lo_open=False, hi_open=Fal
     v = float(x)
     if not math.isfinite(v):
         raise ctx.error(f"value must be finite, got {v}", field)
+    if abs(v) > FLOAT32_MAX:
+        raise ctx.error(f"value {v:g} is outside the float32 range of the kernels (|x| <= 3.4e38)", field)
     if lo is not None and (v < lo or (lo_open and v == lo)):
         raise ctx.error(f"value {v:g} must be {'>' if lo_open else '>='} {lo:g}", field)
     if hi is not None and (v > hi or (hi_open and v == hi)):
