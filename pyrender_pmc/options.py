@@ -56,12 +56,12 @@ def _integer(name, x, lo=None, hi=None):
     return v
 
 
-def _positive_real(name, x):
+def _positive_real(name, x, allow_zero=False):
     if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real):
         raise OptionError(f"{name} must be a number of seconds, got {x!r}")
     v = float(x)
-    if not math.isfinite(v) or v <= 0:
-        raise OptionError(f"{name} must be a positive finite number, got {v}")
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise OptionError(f"{name} must be a {'non-negative' if allow_zero else 'positive'} finite number, got {v}")
     return v
 
 
@@ -93,7 +93,7 @@ def validate(method="pt", spp=None, time=None, resolution=None, seed=0, max_segm
         max_segments = _integer("max_segments", max_segments, 1, MAX_SEGMENTS_LIMIT)
     if rr_start is not None:
         rr_start = _integer("rr_start", rr_start, 0)
-    batch_seconds = _positive_real("batch_seconds", batch_seconds)
+    batch_seconds = _positive_real("batch_seconds", batch_seconds, allow_zero=True)  # 0: one spp per launch
     return RenderOptions(method, spp, time, resolution, seed, max_segments, rr_start, batch_seconds)
 
 

@@ -44,6 +44,8 @@ def tiny_scene(emission=(10.0, 10.0, 10.0), extra_shapes=()):
     (dict(seed=1.0), r"seed must be an integer"),
     (dict(method="pmc-er-e", spp=16), "spp is an option of method 'pt'"),
     (dict(method="bdpt"), "unknown method"),
+    (dict(batch_seconds=math.nan), "batch_seconds must be a non-negative finite"),
+    (dict(batch_seconds=-1), "batch_seconds must be a non-negative finite"),
 ])
 def test_render_options_rejected(kw, match):
     with pytest.raises(OptionError, match=match):
@@ -57,6 +59,7 @@ def test_valid_options_pass_through():
     o = validate(spp=np.int64(4), resolution=(np.int32(8), 6), seed=2 ** 32 - 1, max_segments=1, rr_start=0)
     assert (o.spp, o.resolution, o.seed, o.max_segments, o.rr_start) == (4, (8, 6), 2 ** 32 - 1, 1, 0)
     assert validate().spp == 16 and validate(method="pmc-er-e").spp is None
+    assert validate(batch_seconds=0.0).batch_seconds == 0.0   # documented: one spp per launch
 
 
 def test_emission_beyond_float32_is_rejected():
