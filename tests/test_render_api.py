@@ -43,7 +43,8 @@ def test_bad_arguments(cbox):
         pp.render(cbox, method="bdpt", spp=1)
     with pytest.raises(PyrenderPMCError, match="either spp or time"):
         pp.render(cbox, spp=1, time=1.0)
-    with pytest.raises(pp.SceneError, match="camera.resolution"):
+    # the resolution= argument is a render option (pyrender_pmc/options.py), named as such
+    with pytest.raises(PyrenderPMCError, match="resolution width must be >= 1"):
         pp.render(cbox, spp=1, resolution=(0, 10))
 
 
