@@ -1,4 +1,4 @@
-"""Command line: ``pyrender-pmc render | devices | info``."""
+"""Command line: ``pyrender-pmc render | scenes | devices | info``."""
 from __future__ import annotations
 
 import argparse
@@ -6,7 +6,7 @@ import logging
 import sys
 from pathlib import Path
 
-from .errors import PyrenderPMCError
+from .errors import PyrenderPMCError, RenderInterrupted
 
 
 def default_scene() -> Path:
@@ -32,28 +32,86 @@ def _outputs(out: str):
     return base.with_suffix(".exr"), base.with_suffix(".png")
 
 
+def _scene_arg(scene):
+    """A scene file, the name of a bundled scene (``pyrender-pmc scenes``), or None (the Cornell box)."""
+    from .resources import resolve_scene
+    return resolve_scene(scene) if scene else default_scene()
+
+
+def cmd_scenes(a) -> int:
+    import os
+    from .resources import bundled_scenes, missing_assets, scene_assets, scene_dir
+    from .scene.mesh import ENV_VAR
+    print(f"bundled scenes in {scene_dir()}:")
+    any_missing = False
+    for name, f in bundled_scenes().items():
+        files = {f} | {f.parent / n for n in scene_assets(f) if (f.parent / n).is_file()}
+        size = sum(p.stat().st_size for p in files)
+        miss = missing_assets(f)
+        n = len(scene_assets(f))
+        state = (f"assets: all {n} found" if not miss and n else "self-contained" if not n
+                 else f"assets: {len(miss)} of {n} MISSING ({', '.join(miss[:3])}{', ...' if len(miss) > 3 else ''})")
+        any_missing |= bool(miss)
+        print(f"  {name:12s} {f.name:18s} {size / 1e6:6.2f} MB  {state}")
+    if any_missing:
+        print(f"missing assets: point {ENV_VAR} at the folder that holds them (a repository clone has them "
+              f"under scenes/<name>/; now {ENV_VAR}={os.environ.get(ENV_VAR, '')!r})")
+    print("render one with: pyrender-pmc render NAME -o OUT")
+    return 0
+
+
+def _check_writable(exr: Path, png: Path) -> None:
+    """Fail before rendering when the outputs cannot be written (not after minutes of work)."""
+    import os
+    parent = exr.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise PyrenderPMCError(f"cannot create the output folder {parent}: {e.strerror or e}") from None
+    if not parent.is_dir():
+        raise PyrenderPMCError(f"cannot write {exr}: {parent} is not a folder")
+    for f in (exr, png):
+        if f.is_dir():
+            raise PyrenderPMCError(f"cannot write {f}: it is a folder")
+        if (f.exists() and not os.access(f, os.W_OK)) or not os.access(parent, os.W_OK | os.X_OK):
+            raise PyrenderPMCError(f"cannot write {f}: permission denied")
+
+
 def cmd_render(a) -> int:
     from .api import render
+    from .options import validate, validate_exposure
     from .scene.loader import load_scene
-    scene_path = a.scene or default_scene()
-    scene = load_scene(scene_path)
-    extra = {}
     spp = None if a.time is not None else a.spp
     if a.method == "pmc-er-e":
         if a.spp is not None:
             raise PyrenderPMCError("--spp is for --method pt; pmc-er-e's budget is --S/--T/--population (or --time)")
         spp = None
-        from .integrators.pmc.settings import cli_options
-        extra = cli_options(a)
     elif spp is None and a.time is None:
         spp = 64
+    # the common options, checked before any work (the same function api.render uses)
+    try:
+        validate(a.method, spp=spp, time=a.time, resolution=a.resolution, seed=a.seed,
+                 max_segments=a.max_segments)
+        validate_exposure(a.exposure)
+    except PyrenderPMCError as e:
+        raise PyrenderPMCError(str(e).replace("spp ", "--spp ", 1) if str(e).startswith("spp ") else str(e)) from None
+    exr, png = _outputs(a.output)
+    _check_writable(exr, png)
+    scene_path = _scene_arg(a.scene)
+    scene = load_scene(scene_path)
+    extra = {}
+    if a.method == "pmc-er-e":
+        from .integrators.pmc.settings import cli_options
+        extra = cli_options(a)
     res = render(scene, method=a.method, spp=spp, time=a.time,
                  resolution=a.resolution, device=a.device, seed=a.seed, max_segments=a.max_segments,
                  progress=not a.quiet, **extra)
-    exr, png = _outputs(a.output)
-    exr.parent.mkdir(parents=True, exist_ok=True)
-    res.save(exr)
-    res.save(png, exposure=a.exposure)
+    for f, kw in ((exr, {}), (png, {"exposure": a.exposure})):
+        try:
+            res.save(f, **kw)
+        except (OSError, RuntimeError) as e:
+            reason = (getattr(e, "strerror", None) or str(e)).strip() or type(e).__name__
+            raise PyrenderPMCError(f"cannot write {f}: {reason}") from None
     st = res.stats
     if a.method == "pt":
         what = (f"{st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
@@ -95,7 +153,7 @@ def cmd_info(a) -> int:
     import numpy as np
     from .accel.bvh import build_bvh
     from .scene.loader import load_scene
-    scene = load_scene(a.scene or default_scene())
+    scene = load_scene(_scene_arg(a.scene))
     bvh = build_bvh(scene.positions)
     c = scene.camera
     print(f"scene: {scene.source}")
@@ -120,7 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="log device choice and kernel builds")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a scene (default: the bundled Cornell box)")
-    r.add_argument("scene", nargs="?", help="scene file (.json); default: bundled cornell-box")
+    r.add_argument("scene", nargs="?", help="scene file (.json, .pbrt, .gltf/.glb) or the name of a bundled scene "
+                   "(see 'pyrender-pmc scenes'); default: the bundled cornell-box")
     r.add_argument("-o", "--output", default="render", help="output name: writes NAME.exr (linear) and NAME.png (sRGB)")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--spp", type=int, default=None, help="samples per pixel for --method pt (default 64)")
@@ -137,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_render)
     d = sub.add_parser("devices", help="list OpenCL devices")
     d.set_defaults(func=cmd_devices)
+    sc = sub.add_parser("scenes", help="list the bundled scenes, their size and whether their assets are found")
+    sc.set_defaults(func=cmd_scenes)
     i = sub.add_parser("info", help="scene statistics: triangles, BVH, lights, camera")
     i.add_argument("scene", nargs="?")
     i.set_defaults(func=cmd_info)
@@ -148,6 +209,14 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO if a.verbose else logging.WARNING, format="%(message)s")
     try:
         return a.func(a)
+    except RenderInterrupted as e:
+        print(f"pyrender-pmc: {e}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        # Ctrl-C outside the sampling loop (scene loading, BVH, kernel build): nothing was rendered
+        print("pyrender-pmc: interrupted during start-up (scene loading / kernel build): no image written",
+              file=sys.stderr)
+        return 130
     except PyrenderPMCError as e:
         print(f"pyrender-pmc: error: {e}", file=sys.stderr)
         return 2
