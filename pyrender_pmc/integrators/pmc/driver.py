@@ -356,6 +356,13 @@ class PMCERE:
             while True:
                 if st.T is not None and t >= st.T:
                     self.flush_unreached()
+                if deadline is not None and self.cursor < self.order.size:
+                    step = np.median(step_times) if step_times else 0.0
+                    if time.perf_counter() + (1.0 / st.eliminate + 2) * step >= deadline:
+                        # the budget ends inside this iteration: its unreached seeds are paid (exact, like
+                        # a T cap: which seeds those are does not depend on their values), then drain
+                        self.flush_unreached()
+                        self.stats["deadline_flush"] = True
                 if self.iteration_exhausted():
                     now = time.perf_counter()
                     iter_times.append(now - iter_start)
