@@ -379,3 +379,164 @@ def test_cornell_box_agrees_with_new_lens(cbox_path):
     imgs, ref = _agreement_images(pp.load_scene(cbox_path), seeds=12, S=36, lens="new")
     _assert_agrees(imgs, ref)
     assert power(imgs, ref, 0.98) and power(imgs, ref, 1.02)
+
+
+# ---- (a') density over the re-bounced vertices, against the deterministic map in numpy --------------------
+
+def _cbox_geometry(cbox_path):
+    """the Cornell box as numpy data read from its scene file: triangles (T, 3, 3), their unit normals, whether
+    each is the emitter, and the analytic glass sphere (centre, radius, ior)"""
+    import json
+    d = json.loads(open(cbox_path).read())
+    tris, light = [], []
+    for sh in d["shapes"]:
+        if sh["type"] == "quad":
+            q = np.array(sh["vertices"], np.float64)
+            tris += [q[[0, 1, 2]], q[[0, 2, 3]]]
+            light += [d["materials"][sh["material"]]["type"] == "null"] * 2
+        else:
+            sph = sh
+    tris = np.array(tris)
+    nrm = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    glass = d["materials"][sph["material"]]
+    assert glass["type"] == "dielectric" and glass.get("ext_ior", 1.0) == 1.0
+    return tris, nrm, np.array(light), np.array(sph["center"], np.float64), float(sph["radius"]), float(glass["int_ior"])
+
+
+def _nearest_triangle(o, d, tris, tmin=1e-6, tmax=None):
+    """nearest triangle hit along o + t d, tmin < t < tmax (Moller-Trumbore): (t, index), t = inf on a miss"""
+    N = len(d)
+    best = np.full(N, np.inf if tmax is None else float(tmax))
+    idx = np.full(N, -1)
+    o = np.broadcast_to(o, d.shape)
+    ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+    dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k, (a, b, c) in enumerate(tris):
+            e1, e2 = b - a, c - a
+            px, py, pz = dy * e2[2] - dz * e2[1], dz * e2[0] - dx * e2[2], dx * e2[1] - dy * e2[0]
+            inv = 1.0 / (px * e1[0] + py * e1[1] + pz * e1[2])
+            sx, sy, sz = ox - a[0], oy - a[1], oz - a[2]
+            uu = (sx * px + sy * py + sz * pz) * inv
+            qx, qy, qz = sy * e1[2] - sz * e1[1], sz * e1[0] - sx * e1[2], sx * e1[1] - sy * e1[0]
+            vv = (dx * qx + dy * qy + dz * qz) * inv
+            t = (qx * e2[0] + qy * e2[1] + qz * e2[2]) * inv
+            hit = (uu >= 0) & (vv >= 0) & (uu + vv <= 1) & (t > tmin) & (t < best)
+            best[hit] = t[hit]
+            idx[hit] = k
+    if tmax is not None:
+        best[idx < 0] = np.inf
+    return best, idx
+
+
+def _sphere_t(o, d, c, R):
+    """the near and far roots of |o + t d - c| = R (d unit), NaN on a miss"""
+    oc = o - c
+    b = (oc * d).sum(-1)
+    disc = b * b - ((oc * oc).sum(-1) - R * R)
+    sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+    return -b - sq, -b + sq
+
+
+def _refract(wo, n, eta):
+    """bsdf_refract: wo toward the previous vertex, n on wo's side, eta = ior of the side entered / of wo's side"""
+    ci = (wo * n).sum(-1)
+    c2 = (ci * ci + eta * eta - 1) / (eta * eta)
+    ct = np.sqrt(np.where(c2 > 0, c2, np.nan))
+    w = -wo / eta + (ci / eta - ct)[:, None] * n
+    return w / np.linalg.norm(w, axis=1, keepdims=True), c2 > 0
+
+
+def cbox_caustic_map(geo, cam, u, x2):
+    """The deterministic map u' -> (y1, x3, x4) of the move of a caustic E D S S L of the Cornell box whose sphere
+    entry x2 is held: the camera ray through u' to its first hit y1 (a diffuse surface), the link y1 -> x2
+    (unoccluded, arriving from outside), refraction into the sphere, the far root x3, refraction out (no TIR), and
+    the ray to its first hit x4, which must be the light. Returns (ok, y1, x3, x4)."""
+    tris, nrm, light, c, R, ior = geo
+    o, d = camera_rays(cam, u)
+    tq, iq = _nearest_triangle(o, d, tris)
+    ts, _ = _sphere_t(o, d, c, R)
+    ok = np.isfinite(tq) & ~(ts > 0) & ~light[np.maximum(iq, 0)]  # a diffuse first hit, before the sphere
+    y1 = o + tq[:, None] * d
+    w = x2[None] - y1
+    L = np.linalg.norm(w, axis=1)
+    w /= L[:, None]
+    tb, _ = _nearest_triangle(y1, w, tris, tmin=1e-3, tmax=None)
+    ok &= ~(tb < L - 1e-3)  # the link is not occluded
+    n2 = (x2 - c) / R
+    ok &= (-w @ n2) > 0  # arriving from outside
+    d2, ok2 = _refract(-w, np.broadcast_to(n2, w.shape), ior)
+    ok &= ok2
+    _, t3 = _sphere_t(x2[None], d2, c, R)
+    x3 = x2[None] + t3[:, None] * d2
+    n3 = (x3 - c) / R
+    d3, ok3 = _refract(-d2, -n3, 1.0 / ior)
+    ok &= ok3 & np.isfinite(t3)
+    t4, i4 = _nearest_triangle(x3, np.nan_to_num(d3), tris, tmin=1e-3)
+    ok &= np.isfinite(t4) & light[np.maximum(i4, 0)]
+    x4 = x3 + t4[:, None] * d3
+    return ok, y1, x3, x4
+
+
+def _mixture_disk(rng, n, radii, alpha):
+    c = rng.choice(len(radii), n, p=alpha)
+    r = radii[c] * np.sqrt(rng.uniform(0, 1, n))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], -1)
+
+
+def test_lens_new_rebounced_vertex_density(ctx, cbox_path, cbox_ds, cbox_seeds):
+    """>= 10^6 proposals from one caustic E D S S L (floor, sphere entry held, sphere exit and light point new):
+    the new light point's histogram (2-D, on the light) against the uniform disk density pushed through the
+    deterministic map u' -> light point computed in numpy (chi^2); the kernel's vertices, at its own u', are the
+    map's to float precision."""
+    sc = pp.load_scene(cbox_path)
+    cam = camera_record(sc, (128, 128))[0]
+    geo = _cbox_geometry(cbox_path)
+    (path, px, py), = find_paths(*cbox_seeds, "DSSL", margin=9)
+    x2 = path[2]["p"][:3].astype(np.float64)
+    n, chunk = 1_000_000, 1 << 16
+    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
+    cdf = np.cumsum(ALPHA).astype(np.float32)
+    cdf[-1] = 1
+    xb, rb, cb = _path_buf(ctx, path), _buf(ctx, RADII), _buf(ctx, cdf)
+    scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, chunk * MAXV * layout.PATH_VERTEX.itemsize)
+    out = np.empty((n, 3, 4), np.float32)
+    for k in range(0, n, chunk):
+        m = min(chunk, n - k)
+        part = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, m * 48)
+        prg.probe_lens_new_vertices(ctx.queue, (m,), None, *cbox_ds.args(), np.uint32(77 + k), xb, np.float32(px),
+                                    np.float32(py), np.int32(len(path)), rb, cb, np.int32(3), np.int32(m),
+                                    np.int32(3), np.int32(4), scratch, part)
+        cl.enqueue_copy(ctx.queue, out[k:k + m], part)
+    ok_k = out[:, 0, 2] == 1
+    uk = np.array([px, py]) + out[:, 0, :2].astype(np.float64)
+    x3k, x4k = out[:, 1, :3].astype(np.float64), out[:, 2, :3].astype(np.float64)
+    # pointwise (on 2 * 10^5 of them): the map at the kernel's own u' gives the kernel's vertices and successes
+    sub = slice(0, 200_000)
+    ok_m, _, x3m, x4m = cbox_caustic_map(geo, cam, uk[sub], x2)
+    both = ok_k[sub] & ok_m
+    assert (ok_k[sub] != ok_m).mean() < 1e-3, ((ok_k[sub] & ~ok_m).sum(), (ok_m & ~ok_k[sub]).sum())
+    assert ok_k.mean() > 0.2, ok_k.mean()
+    assert np.abs(x3k[sub][both] - x3m[both]).max() < 0.05  # mm, float32 over a 559 mm box
+    assert np.abs(x4k[sub][both] - x4m[both]).max() < 0.2
+    # the distribution: an independent numpy sample of u' from the mixture disk, pushed through the map
+    rng = np.random.default_rng(83)
+    n_np = 1_000_000
+    ok_e, _, _, x4e = cbox_caustic_map(geo, cam, np.array([px, py]) + _mixture_disk(rng, n_np, RADII.astype(np.float64), ALPHA), x2)
+    xe, ze = x4e[ok_e, 0], x4e[ok_e, 2]
+    edges = [np.quantile(xe, np.linspace(0, 1, 11)), np.quantile(ze, np.linspace(0, 1, 11))]
+    edges[0][[0, -1]] = -np.inf, np.inf
+    edges[1][[0, -1]] = -np.inf, np.inf
+    hk, _, _ = np.histogram2d(x4k[ok_k, 0], x4k[ok_k, 2], bins=edges)
+    he, _, _ = np.histogram2d(xe, ze, bins=edges)
+    e = he / n_np * n  # per proposal drawn: the valid share is checked too
+    msk = e > 5
+    assert msk.sum() > 50
+    var = e + e * (n / n_np)
+    chi2 = float(((hk[msk] - e[msk]) ** 2 / var[msk]).sum())  # independent Poisson cells: msk.sum() dof
+    p = stats.chi2.sf(chi2, msk.sum())
+    assert p > 1e-3, f"chi2 {chi2:.1f} over {msk.sum()} cells (p = {p:.2e})"
+    # the check has teeth: the light points spread over many cells, not a point
+    assert np.ptp(xe) > 5 and np.ptp(ze) > 5, (np.ptp(xe), np.ptp(ze))

@@ -197,3 +197,33 @@ __kernel void probe_lens_new_reverse(SCENE_PARAMS, const __global PathVertex *x,
     for (int j = 0; j < n_v; ++j) err = fmax(err, length(z[j].p.xyz - x[j].p.xyz));
     out[0] = (float4)(1.0f, err, (vy.f / ps.vx.f) * (vz.f / vy.f) - 1.0f, (float)ps.index);
 }
+
+/* n proposals from path x (as probe_lens_new_proposals draws them), writing only what a density test of
+ * the re-traced vertices needs: out[3i] = (dx, dy, ok, h), out[3i+1] = y[ka].p, out[3i+2] = y[kb].p
+ * (NaN where the retrace stopped before writing them) */
+__kernel void probe_lens_new_vertices(SCENE_PARAMS, uint seed, const __global PathVertex *x, float px, float py,
+                                      int n_v, const __global float *radii, const __global float *alpha_cdf,
+                                      int n_comp, int n, int ka, int kb, __global PathVertex *scratch,
+                                      __global float4 *out) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    int i = get_global_id(0);
+    if (i >= n) return;
+    Rng r = rng_init(seed, RNG_PURPOSE_TEST, (ulong)i, 0u);
+    float4 u = rng_next4(&r);
+    int c = mixture_component(u.x, alpha_cdf, n_comp);
+    __global PathVertex *y = scratch + (size_t)i * MAX_PATH_VERTICES;
+    for (int j = 0; j < n_v; ++j) y[j].p = (float4)(NAN);
+    PerturbState ps;
+    ps.index = lens_new_suitable(x, n_v);
+    out[3 * i] = (float4)(0.0f, 0.0f, -1.0f, (float)ps.index);
+    out[3 * i + 1] = out[3 * i + 2] = (float4)(NAN);
+    if (ps.index < 0) return;
+    lens_new_prepare(&s, x, n_v, &ps);
+    float qx, qy, t_ratio;
+    PathValue vy;
+    uint rays = 0;
+    int ok = lens_new_propose(&s, x, n_v, &ps, u.yz, radii[c], px, py, y, &qx, &qy, &vy, &t_ratio, &rays);
+    out[3 * i] = (float4)(qx - px, qy - py, ok ? 1.0f : 0.0f, (float)ps.index);
+    out[3 * i + 1] = y[ka].p;
+    out[3 * i + 2] = y[kb].p;
+}
