@@ -25,10 +25,11 @@ from pyrender_pmc.integrators.pmc import PMCSettings
 from pyrender_pmc.program import get_program
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from test_pmc_lens import (CLIGHT, DEFINES, LE, camera_rays, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_SPECULAR, _buf, _final_chi2, _path_buf,
+from test_pmc_lens import (CLIGHT, DEFINES, LE, LIGHT, VTX_REFRACT, camera_rays, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_SPECULAR, _buf, _final_chi2, _path_buf,
                            _reverse_probe, caustic_exact_samples, exact_samples, floor_scene, mirror_scene,
                            run_chains, seed_paths, set_camera_vertex, set_vertex)
 
+VTX_INSIDE = 32
 RADII = np.array([2.0, 4.0, 8.0], np.float32)
 ALPHA = np.array([0.5, 0.3, 0.2])
 
@@ -276,7 +277,7 @@ SCENES = {"floor": run_floor_chains, "tilted_mirror": run_mirror_chains}
 DEFECT = {"floor": "PMC_TEST_DROP_LINK_DISTANCE", "tilted_mirror": "PMC_TEST_DROP_LENS_NEW_JACOBIAN"}
 
 
-@pytest.mark.parametrize("scene", ["floor", "tilted_mirror"])
+@pytest.mark.parametrize("scene", ["floor", "tilted_mirror", "slab"])
 def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
     u, final, u2, st, res = SCENES[scene](ctx)
     assert st["lens_new_tried"] == st["mutations_tried"]  # every path was moved by the new perturbation
@@ -290,7 +291,7 @@ def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
 
 # the tilted mirror's missing Jacobian moves the final histogram by only a few % in 100 mutations (p ~ 0.1):
 # it is caught by the direct ratio check below instead
-@pytest.mark.parametrize("scene", ["floor"])
+@pytest.mark.parametrize("scene", ["floor", "slab"])
 def test_lens_new_invariance_check_detects_a_wrong_link_geometry(ctx, scene):
     u, final, u2, st, res = SCENES[scene](ctx, defines={DEFECT[scene]: 1})
     chi2, p, cells = _final_chi2(u, final, u2, res)
@@ -540,3 +541,118 @@ def test_lens_new_rebounced_vertex_density(ctx, cbox_path, cbox_ds, cbox_seeds):
     assert p > 1e-3, f"chi2 {chi2:.1f} over {msk.sum()} cells (p = {p:.2e})"
     # the check has teeth: the light points spread over many cells, not a point
     assert np.ptp(xe) > 5 and np.ptp(ze) > 5, (np.ptp(xe), np.ptp(ze))
+
+
+# ---- (c'') stationarity in a refracted chain: a parallel glass slab over a floor -----------------------------
+# camera below the slab, seeing the floor directly; paths E D S S L: floor x1 -> slab bottom x2 (held) -> slab top
+# x3 (new) -> light point x4 (new): the caustic the slab casts. A parallel slab shifts a ray laterally and keeps its
+# direction, so C is analytic.
+
+SLAB_B, SLAB_T, SLAB_W, SLAB_IOR = 1.0, 1.3, 4.0, 1.5  # bottom, top, half width, ior
+SLAB_LY = 2.0  # the light's height (LIGHT: 1 x 1 at y = 2, facing -y)
+
+
+def slab_scene(res):
+    top = [[-SLAB_W, SLAB_T, -SLAB_W], [-SLAB_W, SLAB_T, SLAB_W], [SLAB_W, SLAB_T, SLAB_W], [SLAB_W, SLAB_T, -SLAB_W]]
+    bottom = [[x, SLAB_B, z] for x, _, z in top[::-1]]  # facing -y: the slab's outside is below it
+    return pp.load_scene({
+        "camera": {"origin": [0.0, 0.6, -4.0], "target": [0.0, 0.0, 0.3], "fov": 45, "resolution": [res, res]},
+        "materials": {"floor": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}, "k": {"type": "null"},
+                      "glass": {"type": "dielectric", "int_ior": SLAB_IOR, "ext_ior": 1.0}},
+        "shapes": [{"type": "quad", "material": "floor",
+                    "vertices": [[-50, 0, -50], [-50, 0, 50], [50, 0, 50], [50, 0, -50]]},
+                   {"type": "quad", "material": "glass", "vertices": bottom},
+                   {"type": "quad", "material": "glass", "vertices": top},
+                   {"type": "quad", "material": "k", "emission": [LE] * 3, "vertices": LIGHT.tolist()}],
+        "integrator": {"max_segments": 4},
+    })
+
+
+def _fresnel(ci, eta):
+    """fresnel_dielectric of kernels/common/sampling.h"""
+    c2 = (ci * ci + eta * eta - 1) / (eta * eta)
+    ct = np.sqrt(np.maximum(c2, 0))
+    rp = (eta * ci - ct) / (eta * ci + ct)
+    rs = (ci - eta * ct) / (ci + eta * ct)
+    return np.where(c2 > 0, 0.5 * (rp * rp + rs * rs), 1.0)
+
+
+def slab_target(cam, u, y):
+    """C(u, y) for camera -> floor x1 -> slab bottom x2 -> slab top x3 -> light point y:
+    rho/pi cos(theta) (1 - F(x2)) / ior^2 (1 - F(x3)) ior^2 Le g, with g = d omega(x1) / dA(y) through the slab.
+    The horizontal reach is r(theta) = a tan(theta) + b tan(theta'), sin(theta) = ior sin(theta') (a: the air
+    height, b: the slab's), so g = sin(theta) / (r dr/dtheta)."""
+    o, d = camera_rays(cam, u)
+    t = -o[1] / d[:, 1]
+    x1 = o[None] + t[:, None] * d
+    sb = (SLAB_B - o[1]) / d[:, 1]
+    pb = o[None] + sb[:, None] * d
+    hidden = (sb > 0) & (sb < t) & (np.abs(pb[:, 0]) <= SLAB_W) & (np.abs(pb[:, 2]) <= SLAB_W)
+    a, b = SLAB_B + SLAB_LY - SLAB_T, SLAB_T - SLAB_B
+    h = y[:, [0, 2]] - x1[:, [0, 2]]
+    D = np.hypot(h[:, 0], h[:, 1])
+    th = np.arctan(D / (a + b))  # r(th) <= D here; r is increasing and convex: Newton converges
+    for _ in range(8):
+        tp = np.arcsin(np.sin(th) / SLAB_IOR)
+        f = a * np.tan(th) + b * np.tan(tp) - D
+        th = np.clip(th - f / (a / np.cos(th) ** 2 + b / np.cos(tp) ** 2 * np.cos(th) / (SLAB_IOR * np.cos(tp))),
+                     0.0, np.pi / 2 - 1e-6)
+    tp = np.arcsin(np.sin(th) / SLAB_IOR)
+    rho = h / np.maximum(D, 1e-300)[:, None]
+    x2 = x1.copy()
+    x2[:, [0, 2]] += (SLAB_B * np.tan(th))[:, None] * rho
+    x2[:, 1] = SLAB_B
+    x3 = x2.copy()
+    x3[:, [0, 2]] += (b * np.tan(tp))[:, None] * rho
+    x3[:, 1] = SLAB_T
+    inside = np.all(np.abs(x2[:, [0, 2]]) <= SLAB_W, 1) & np.all(np.abs(x3[:, [0, 2]]) <= SLAB_W, 1)
+    drdth = a / np.cos(th) ** 2 + b / np.cos(tp) ** 2 * np.cos(th) / (SLAB_IOR * np.cos(tp))
+    g = np.sin(th) / (np.maximum(D, 1e-300) * drdth)
+    T = (1 - _fresnel(np.cos(th), SLAB_IOR)) / SLAB_IOR ** 2 * (1 - _fresnel(np.cos(tp), 1 / SLAB_IOR)) * SLAB_IOR ** 2
+    ok = (t > 0) & ~hidden & inside & (D > 0)
+    c = 0.5 / np.pi * np.cos(th) * T * LE * g
+    return np.where(ok, c, 0.0), x1, x2, x3
+
+
+def slab_exact_samples(cam, n, rng, res):
+    def draw(k):
+        u = rng.uniform(0, res, (k, 2))
+        y = LIGHT[0] + rng.uniform(0, 1, (k, 1)) * (LIGHT[1] - LIGHT[0]) + rng.uniform(0, 1, (k, 1)) * (LIGHT[3] - LIGHT[0])
+        return u, y
+    u0, y0 = draw(400000)
+    cmax = 1.2 * slab_target(cam, u0, y0)[0].max()
+    out = [[], [], [], [], []]
+    got = 0
+    while got < n:
+        u, y = draw(400000)
+        c, x1, x2, x3 = slab_target(cam, u, y)
+        assert c.max() < cmax
+        acc = rng.uniform(0, cmax, c.size) < c
+        for lst, arr in zip(out, (u, y, x1, x2, x3)):
+            lst.append(arr[acc])
+        got += int(acc.sum())
+    return [np.concatenate(a)[:n] for a in out]
+
+
+def run_slab_chains(ctx, defines=None, P=100_000):
+    res = 32
+    sc = slab_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(71)
+    u, y, x1, x2, x3 = slab_exact_samples(cam, P, rng, res)
+    v = np.zeros((P, 5), layout.PATH_VERTEX)
+    set_camera_vertex(v, cam, u)
+    glass = sc.material_index("glass")
+    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+    set_vertex(v, 2, x2, (0, -1, 0), VTX_SPECULAR | VTX_REFRACT, glass, prim=2)
+    set_vertex(v, 3, x3, (0, 1, 0), VTX_SPECULAR | VTX_REFRACT | VTX_INSIDE, glass, prim=4)
+    set_vertex(v, 4, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=6, light=0)
+    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), lens="new",
+                                                    adapt_alpha="off"), seed=73, defines=defines)
+    u2 = slab_exact_samples(cam, 4 * P, rng, res)[0]
+    return u, final, u2, p.stats, res
+
+
+SCENES["slab"] = run_slab_chains
+DEFECT["slab"] = "PMC_TEST_DROP_LINK_DISTANCE"
