@@ -14,6 +14,8 @@
     independently), and with the Jacobian dropped (-D PMC_TEST_DROP_LENS_NEW_JACOBIAN: C's own chain factor
     reused, the pitfall) that check fails.
 """
+import functools
+
 import numpy as np
 import pyopencl as cl
 import pytest
@@ -614,24 +616,44 @@ def slab_target(cam, u, y):
     return np.where(ok, c, 0.0), x1, x2, x3
 
 
-def slab_exact_samples(cam, n, rng, res):
-    def draw(k):
-        u = rng.uniform(0, res, (k, 2))
-        y = LIGHT[0] + rng.uniform(0, 1, (k, 1)) * (LIGHT[1] - LIGHT[0]) + rng.uniform(0, 1, (k, 1)) * (LIGHT[3] - LIGHT[0])
-        return u, y
-    u0, y0 = draw(400000)
-    cmax = 1.2 * slab_target(cam, u0, y0)[0].max()
+def slab_exact_samples(cam, n, rng, res, pilot=1_000_000, batch=400_000):
+    """rejection sampling of (u, y) with density proportional to C, under a per-pixel envelope: 1.5 x the largest C
+    a pilot sample finds in the pixel or its 8 neighbours (every draw is checked against it)"""
+    from scipy.ndimage import maximum_filter
+
+    def light_points(k):
+        return LIGHT[0] + rng.uniform(0, 1, (k, 1)) * (LIGHT[1] - LIGHT[0]) + rng.uniform(0, 1, (k, 1)) * (LIGHT[3] - LIGHT[0])
+    u0 = rng.uniform(0, res, (pilot, 2))
+    c0 = slab_target(cam, u0, light_points(pilot))[0]
+    pix = lambda u: np.minimum(u.astype(int), res - 1)
+    env = np.zeros((res, res))
+    p0 = pix(u0)
+    np.maximum.at(env, (p0[:, 0], p0[:, 1]), c0)
+    env = 1.5 * maximum_filter(env, size=3, mode="nearest")
+    prob = (env / env.sum()).ravel()
     out = [[], [], [], [], []]
     got = 0
     while got < n:
-        u, y = draw(400000)
+        cell = rng.choice(res * res, batch, p=prob)
+        u = np.stack([cell // res, cell % res], -1) + rng.uniform(0, 1, (batch, 2))
+        y = light_points(batch)
         c, x1, x2, x3 = slab_target(cam, u, y)
-        assert c.max() < cmax
-        acc = rng.uniform(0, cmax, c.size) < c
+        e = env[cell // res, cell % res]
+        assert np.all(c < e), "the envelope is too low"
+        acc = rng.uniform(0, 1, batch) * e < c
         for lst, arr in zip(out, (u, y, x1, x2, x3)):
             lst.append(arr[acc])
         got += int(acc.sum())
     return [np.concatenate(a)[:n] for a in out]
+
+
+@functools.lru_cache(maxsize=1)
+def _slab_samples(res, P):
+    """exact samples of C for the chains and, independent of them, 4 P for the expected histogram (computed once
+    for the check and its defect twin)"""
+    cam = camera_record(slab_scene(res))[0]
+    rng = np.random.default_rng(71)
+    return slab_exact_samples(cam, P, rng, res), slab_exact_samples(cam, 4 * P, rng, res)[0]
 
 
 def run_slab_chains(ctx, defines=None, P=100_000):
@@ -639,8 +661,7 @@ def run_slab_chains(ctx, defines=None, P=100_000):
     sc = slab_scene(res)
     ds = DeviceScene(sc, ctx)
     cam = camera_record(sc)[0]
-    rng = np.random.default_rng(71)
-    u, y, x1, x2, x3 = slab_exact_samples(cam, P, rng, res)
+    (u, y, x1, x2, x3), u2 = _slab_samples(res, P)
     v = np.zeros((P, 5), layout.PATH_VERTEX)
     set_camera_vertex(v, cam, u)
     glass = sc.material_index("glass")
@@ -650,7 +671,6 @@ def run_slab_chains(ctx, defines=None, P=100_000):
     set_vertex(v, 4, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=6, light=0)
     final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), lens="new",
                                                     adapt_alpha="off"), seed=73, defines=defines)
-    u2 = slab_exact_samples(cam, 4 * P, rng, res)[0]
     return u, final, u2, p.stats, res
 
 
