@@ -29,7 +29,7 @@ from pyrender_pmc.scene.device import DeviceScene, camera_record
 
 from test_pmc_lens import (CLIGHT, DEFINES, LE, LIGHT, VTX_REFRACT, camera_rays, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_SPECULAR, _buf, _final_chi2, _path_buf,
                            _reverse_probe, caustic_exact_samples, exact_samples, floor_scene, mirror_scene,
-                           run_chains, seed_paths, set_camera_vertex, set_vertex)
+                           ds_maxv, run_chains, seed_paths, set_camera_vertex, set_vertex)
 
 VTX_INSIDE = 32
 RADII = np.array([2.0, 4.0, 8.0], np.float32)
@@ -676,3 +676,123 @@ def run_slab_chains(ctx, defines=None, P=100_000):
 
 SCENES["slab"] = run_slab_chains
 DEFECT["slab"] = "PMC_TEST_DROP_LINK_DISTANCE"
+
+
+# ---- (b') E S+ L: the light seen in (reflected by) or through (refracted twice by) the Cornell box's sphere ------
+# The seeds hold none (the light through the sphere covers ~0.1 px² of the 128² image, its reflection ~4 px²), so
+# the paths are built analytically: numpy finds the raster points whose camera ray reaches the light by the lobe(s).
+
+SPEC_LIGHT_FORMS = {"SL": ((76.0, 82.0, 71.0, 75.5), 32), "SSL": ((82.0, 90.0, 97.0, 101.0), 64)}  # window, 1/step
+
+
+def cbox_specular_light(geo, cam, u, form):
+    """the camera ray through u, reflected (SL) or refracted in and out (SSL) by the sphere, to the light:
+    (ok, [sphere vertices], light point)"""
+    tris, nrm, light, c, R, ior = geo
+    o, d = camera_rays(cam, u)
+    t1, _ = _sphere_t(o, d, c, R)
+    tq, _ = _nearest_triangle(o, d, tris)
+    ok = (t1 > 0) & (t1 < tq)
+    x1 = o + np.nan_to_num(t1)[:, None] * d
+    n1 = (x1 - c) / R
+    if form == "SL":
+        w = d - 2 * (d * n1).sum(1)[:, None] * n1
+        verts, start = [x1], x1
+    else:
+        d1, ok1 = _refract(-d, n1, ior)
+        _, t2 = _sphere_t(x1, np.nan_to_num(d1), c, R)
+        x2 = x1 + np.nan_to_num(t2)[:, None] * np.nan_to_num(d1)
+        w, ok2 = _refract(-np.nan_to_num(d1), -(x2 - c) / R, 1.0 / ior)
+        ok &= ok1 & ok2
+        verts, start = [x1, x2], x2
+    t3, i3 = _nearest_triangle(start, np.nan_to_num(w), tris, tmin=1e-3)
+    ok &= np.isfinite(t3) & light[np.maximum(i3, 0)]
+    return ok, verts, start + np.where(ok, t3, 0.0)[:, None] * np.nan_to_num(w)
+
+
+def _spec_light_path(ctx, cbox_ds, cbox_path, form):
+    """a projected E S+ L path of the form at a raster point u0, and the other raster points (in numpy) whose
+    camera ray reaches the light the same way"""
+    sc = pp.load_scene(cbox_path)
+    cam = camera_record(sc, (128, 128))[0]
+    geo = _cbox_geometry(cbox_path)
+    (x0, x1_, y0, y1_), k = SPEC_LIGHT_FORMS[form]
+    gx, gy = np.arange(x0, x1_, 1 / k) + 0.5 / k, np.arange(y0, y1_, 1 / k) + 0.5 / k
+    U = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
+    ok, verts, lp = cbox_specular_light(geo, cam, U, form)
+    assert ok.sum() > 5, f"no E{form} path found in the window"
+    U, verts, lp = U[ok], [v[ok] for v in verts], lp[ok]
+    i0 = len(U) // 2
+    n = len(form) + 1
+    v = np.zeros((1, n), layout.PATH_VERTEX)
+    set_camera_vertex(v, cam, U[i0:i0 + 1])
+    glass = sc.material_index("glass")
+    c, R = geo[3], geo[4]
+    for j, p in enumerate(verts):
+        flags = VTX_SPECULAR | (VTX_REFRACT if form == "SSL" else 0) | (VTX_INSIDE if j == 1 else 0)
+        set_vertex(v, j + 1, p[i0:i0 + 1], (p[i0] - c) / R, flags, glass, prim=-1)
+    set_vertex(v, n - 1, lp[i0:i0 + 1], (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("light"), light=0)
+    # project onto the kernel's family (a zero move; it re-traces every vertex, prims and records included)
+    prg, xb, yb, zb, ob = _reverse_probe(ctx, v[0], out_bytes=32)
+    prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(U[i0, 0]), np.float32(U[i0, 1]),
+                               np.int32(n), np.float32(0), np.float32(0), yb, zb, ob)
+    o = np.empty((2, 4), np.float32)
+    cl.enqueue_copy(ctx.queue, o, ob)
+    assert o[0, 0] == 1 and o[0, 3] == n, o  # the kernel re-traces it to the light, h = n
+    proj = np.empty(MAXV, layout.PATH_VERTEX)
+    cl.enqueue_copy(ctx.queue, proj, yb)
+    proj = proj[:n]
+    assert signature(proj) == form
+    for j, p in enumerate(verts + [lp]):
+        assert np.linalg.norm(proj[j + 1]["p"][:3] - p[i0]) < 0.05, (j, proj[j + 1]["p"], p[i0])
+    return proj, U[i0], U
+
+
+@pytest.mark.parametrize("form", ["SL", "SSL"])
+def test_lens_new_moves_specular_light_paths_reversibly(ctx, cbox_ds, cbox_path, form):
+    """moves of a built E S+ L path to other raster points whose rays reach the light the same way: possible, every
+    vertex but the camera moves, and the reverse move returns the path to 1e-4 of the box size"""
+    path, u0, U = _spec_light_path(ctx, cbox_ds, cbox_path, form)
+    rng = np.random.default_rng(9)
+    prg, xb, yb, zb, ob = _reverse_probe(ctx, path, out_bytes=32)
+    done = 0
+    far = U[np.hypot(*(U - u0).T) > 0.02]
+    for k in rng.choice(len(far), min(40, len(far)), replace=False):
+        d = (far[k] - u0).astype(np.float32)
+        prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(u0[0]), np.float32(u0[1]),
+                                   np.int32(len(path)), d[0], d[1], yb, zb, ob)
+        o = np.empty((2, 4), np.float32)
+        cl.enqueue_copy(ctx.queue, o, ob)
+        if o[0, 0] == 0:
+            continue  # numpy's float64 success, the kernel's float32 failure, at the edge of the region
+        assert o[0, 0] == 1, f"reverse of a possible move impossible (code {o[0, 0]}, {o[0, 2]})"
+        assert o[0, 1] < 1e-4 * 559.2, f"reverse move ends {o[0, 1]:.2e} away from the original path"
+        assert abs(o[0, 2]) < 2e-3
+        assert o[1, 2] == len(form), o[1]  # every vertex after the camera is new (the light point too)
+        done += 1
+    assert done >= 0.8 * min(40, len(far)), done
+
+
+@pytest.mark.parametrize("form", ["SL", "SSL"])
+def test_lens_new_chains_move_specular_light_paths(ctx, cbox_ds, cbox_path, form):
+    """with pt_classes=() (the emitter class redistributed, not path traced), lens="new" mutates E S+ L chains:
+    every mutation is a new-lens proposal, none is unperturbable, a share are accepted and the chains move, and
+    they keep their form"""
+    path, u0, _ = _spec_light_path(ctx, cbox_ds, cbox_path, form)
+    P = 2000
+    v = np.repeat(path[None], P, 0)
+    u = np.repeat(u0[None], P, 0).astype(np.float32)
+    final, p = run_chains(ctx, cbox_ds, v, u, PMCSettings(population=P, mutations=25, radii=(0.15, 2.0), lens="new",
+                                                         adapt_alpha="off", pt_classes=()), seed=3, launches=2)
+    st = p.stats
+    assert st["lens_new_tried"] == st["mutations_tried"] == 50 * P
+    assert st["not_perturbable"] == 0
+    acc = st["lens_new_accepted"] / st["lens_new_tried"]
+    assert acc > 0.01, acc
+    assert np.mean(np.hypot(*(final - u).T) > 1e-3) > 0.5
+    h = p.population.headers()
+    assert np.all(h["n_vertices"] == len(path))
+    vs = np.empty(P * ds_maxv(cbox_ds), layout.PATH_VERTEX)
+    cl.enqueue_copy(ctx.queue, vs, p.population.verts)
+    vs = vs.reshape(P, -1)
+    assert all(signature(vs[i, :len(path)]) == form for i in range(P))
