@@ -8,7 +8,10 @@
 (c) chains started from exact samples of C in analytic scenes (floor + small light: E D L; floor + tilted
     planar mirror + small light: the caustic E D S L, whose mirror point is held and whose light point is
     new) keep C's distribution (chi^2 on the final pixel histogram); the same check with the link edge's
-    1/d^2 dropped (-D PMC_TEST_DROP_LINK_DISTANCE) fails on the floor scene;
+    1/d^2 dropped (-D PMC_TEST_DROP_LINK_DISTANCE) fails on the floor scene; (c'') the same under a parallel glass
+    slab (E D S S L: floor, slab bottom held, slab top and light point new; C analytic), with the same defect failing;
+(b') E S+ L paths (the light reflected by / seen through the Cornell sphere), built analytically: moves possible and
+    reversible, and chains (pt_classes=()) moved by the new perturbation, keeping their form;
 (c') on the tilted mirror, the kernel's acceptance ratio equals C(y) J(y) / (C(x) J(x)) with C analytic and
     J = dA(light point)/dA(mirror point) by finite differences (the derivation's claim, checked
     independently), and with the Jacobian dropped (-D PMC_TEST_DROP_LENS_NEW_JACOBIAN: C's own chain factor
@@ -796,3 +799,35 @@ def test_lens_new_chains_move_specular_light_paths(ctx, cbox_ds, cbox_path, form
     cl.enqueue_copy(ctx.queue, vs, p.population.verts)
     vs = vs.reshape(P, -1)
     assert all(signature(vs[i, :len(path)]) == form for i in range(P))
+
+
+def test_slab_target_geometry_matches_finite_differences():
+    """the slab's analytic chain factor g = d omega(x1) / dA(y) (in slab_target) against finite differences of the
+    direction -> light point map, and Snell's law at the analytic vertices"""
+    sc = slab_scene(32)
+    cam = camera_record(sc)[0]
+    rng = np.random.default_rng(3)
+    u, y = rng.uniform(8, 32, (4000, 2)), LIGHT[0] + rng.uniform(0, 1, (4000, 1)) * (LIGHT[1] - LIGHT[0]) + rng.uniform(0, 1, (4000, 1)) * (LIGHT[3] - LIGHT[0])
+    c, x1, x2, x3 = slab_target(cam, u, y)
+    ok = c > 0
+    assert ok.sum() > 100
+    c, x1, x2, x3, y = c[ok], x1[ok], x2[ok], x3[ok], y[ok]
+    unit = lambda w: w / np.linalg.norm(w, axis=-1, keepdims=True)
+    w1, w2, w3 = unit(x2 - x1), unit(x3 - x2), unit(y - x3)
+    np.testing.assert_allclose(w1, w3, atol=1e-9)  # a parallel slab keeps the direction
+    np.testing.assert_allclose(np.hypot(w1[:, 0], w1[:, 2]), SLAB_IOR * np.hypot(w2[:, 0], w2[:, 2]), atol=1e-9)
+    a, b = SLAB_B + SLAB_LY - SLAB_T, SLAB_T - SLAB_B
+
+    def reach(w):  # the light point's horizontal offset from x1 for a unit direction w leaving x1
+        th = np.arccos(w[..., 1])
+        r = a * np.tan(th) + b * np.tan(np.arcsin(np.sin(th) / SLAB_IOR))
+        return w[..., [0, 2]] / np.hypot(w[..., 0], w[..., 2])[..., None] * r[..., None]
+    e1 = unit(np.cross(w1, [0.0, 0.0, 1.0]))
+    e2 = np.cross(w1, e1)
+    h = 1e-6
+    da = (reach(unit(w1 + h * e1)) - reach(unit(w1 - h * e1))) / (2 * h)
+    db = (reach(unit(w1 + h * e2)) - reach(unit(w1 - h * e2))) / (2 * h)
+    g_fd = 1.0 / np.abs(da[:, 0] * db[:, 1] - da[:, 1] * db[:, 0])
+    ct = w1[:, 1]
+    T = (1 - _fresnel(ct, SLAB_IOR)) * (1 - _fresnel(np.sqrt(1 - (1 - ct ** 2) / SLAB_IOR ** 2), 1 / SLAB_IOR))
+    np.testing.assert_allclose(c, 0.5 / np.pi * ct * T * LE * g_fd, rtol=1e-5)
