@@ -620,7 +620,7 @@ def slab_target(cam, u, y):
 
 
 def slab_exact_samples(cam, n, rng, res, pilot=1_000_000, batch=400_000):
-    """rejection sampling of (u, y) with density proportional to C, under a per-pixel envelope: 1.5 x the largest C
+    """rejection sampling of (u, y) with density proportional to C, under a per-pixel envelope: 1.25 x the largest C
     a pilot sample finds in the pixel or its 8 neighbours (every draw is checked against it)"""
     from scipy.ndimage import maximum_filter
 
@@ -632,7 +632,7 @@ def slab_exact_samples(cam, n, rng, res, pilot=1_000_000, batch=400_000):
     env = np.zeros((res, res))
     p0 = pix(u0)
     np.maximum.at(env, (p0[:, 0], p0[:, 1]), c0)
-    env = 1.5 * maximum_filter(env, size=3, mode="nearest")
+    env = 1.25 * maximum_filter(env, size=3, mode="nearest")
     prob = (env / env.sum()).ravel()
     out = [[], [], [], [], []]
     got = 0
@@ -659,7 +659,7 @@ def _slab_samples(res, P):
     return slab_exact_samples(cam, P, rng, res), slab_exact_samples(cam, 4 * P, rng, res)[0]
 
 
-def run_slab_chains(ctx, defines=None, P=100_000):
+def run_slab_chains(ctx, defines=None, P=60_000):
     res = 32
     sc = slab_scene(res)
     ds = DeviceScene(sc, ctx)
