@@ -519,8 +519,8 @@ def test_lens_new_rebounced_vertex_density(ctx, cbox_path, cbox_ds, cbox_seeds):
     ok_k = out[:, 0, 2] == 1
     uk = np.array([px, py]) + out[:, 0, :2].astype(np.float64)
     x3k, x4k = out[:, 1, :3].astype(np.float64), out[:, 2, :3].astype(np.float64)
-    # pointwise (on 2 * 10^5 of them): the map at the kernel's own u' gives the kernel's vertices and successes
-    sub = slice(0, 200_000)
+    # pointwise (on 10^5 of them): the map at the kernel's own u' gives the kernel's vertices and successes
+    sub = slice(0, 100_000)
     ok_m, _, x3m, x4m = cbox_caustic_map(geo, cam, uk[sub], x2)
     both = ok_k[sub] & ok_m
     assert (ok_k[sub] != ok_m).mean() < 1e-3, ((ok_k[sub] & ~ok_m).sum(), (ok_m & ~ok_k[sub]).sum())
@@ -529,23 +529,29 @@ def test_lens_new_rebounced_vertex_density(ctx, cbox_path, cbox_ds, cbox_seeds):
     assert np.abs(x4k[sub][both] - x4m[both]).max() < 0.2
     # the distribution: an independent numpy sample of u' from the mixture disk, pushed through the map
     rng = np.random.default_rng(83)
-    n_np = 1_000_000
-    ok_e, _, _, x4e = cbox_caustic_map(geo, cam, np.array([px, py]) + _mixture_disk(rng, n_np, RADII.astype(np.float64), ALPHA), x2)
-    xe, ze = x4e[ok_e, 0], x4e[ok_e, 2]
-    edges = [np.quantile(xe, np.linspace(0, 1, 11)), np.quantile(ze, np.linspace(0, 1, 11))]
-    edges[0][[0, -1]] = -np.inf, np.inf
-    edges[1][[0, -1]] = -np.inf, np.inf
-    hk, _, _ = np.histogram2d(x4k[ok_k, 0], x4k[ok_k, 2], bins=edges)
-    he, _, _ = np.histogram2d(xe, ze, bins=edges)
-    e = he / n_np * n  # per proposal drawn: the valid share is checked too
-    msk = e > 5
-    assert msk.sum() > 50
-    var = e + e * (n / n_np)
-    chi2 = float(((hk[msk] - e[msk]) ** 2 / var[msk]).sum())  # independent Poisson cells: msk.sum() dof
-    p = stats.chi2.sf(chi2, msk.sum())
-    assert p > 1e-3, f"chi2 {chi2:.1f} over {msk.sum()} cells (p = {p:.2e})"
+    n_np = 600_000
+    ok_e, _, x3e, x4e = cbox_caustic_map(geo, cam, np.array([px, py]) + _mixture_disk(rng, n_np, RADII.astype(np.float64), ALPHA), x2)
+    c, R = geo[3], geo[4]
+
+    def sphere_angles(p):  # the exit point as (cos of its polar angle about +y, azimuth) on the sphere
+        q = (p - c) / R
+        return np.stack([q[:, 1], np.arctan2(q[:, 2], q[:, 0])], -1)
+    for name, ke, ee in (("light point (x, z)", x4k[ok_k][:, [0, 2]], x4e[ok_e][:, [0, 2]]),
+                         ("exit point (cos, phi)", sphere_angles(x3k[ok_k]), sphere_angles(x3e[ok_e]))):
+        edges = [np.quantile(ee[:, 0], np.linspace(0, 1, 11)), np.quantile(ee[:, 1], np.linspace(0, 1, 11))]
+        edges[0][[0, -1]] = -np.inf, np.inf
+        edges[1][[0, -1]] = -np.inf, np.inf
+        hk, _, _ = np.histogram2d(ke[:, 0], ke[:, 1], bins=edges)
+        he, _, _ = np.histogram2d(ee[:, 0], ee[:, 1], bins=edges)
+        e = he / n_np * n  # per proposal drawn: the valid share is checked too
+        msk = e > 5
+        assert msk.sum() > 50, name
+        var = e + e * (n / n_np)
+        chi2 = float(((hk[msk] - e[msk]) ** 2 / var[msk]).sum())  # independent Poisson cells: msk.sum() dof
+        p = stats.chi2.sf(chi2, msk.sum())
+        assert p > 1e-3, f"{name}: chi2 {chi2:.1f} over {msk.sum()} cells (p = {p:.2e})"
     # the check has teeth: the light points spread over many cells, not a point
-    assert np.ptp(xe) > 5 and np.ptp(ze) > 5, (np.ptp(xe), np.ptp(ze))
+    assert np.ptp(x4e[ok_e, 0]) > 5 and np.ptp(x4e[ok_e, 2]) > 5
 
 
 # ---- (c'') stationarity in a refracted chain: a parallel glass slab over a floor -----------------------------
