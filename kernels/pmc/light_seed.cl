@@ -16,18 +16,47 @@
  * mode SEED_MODE_RECORD: the same path (same random numbers) stored eye-first in the slot, in the
  *   conventions of camera_path.h (camera vertex ns = unit direction to x1; wo of x_m toward x_{m-1};
  *   VTX_REFRACT where the refracted lobe was sampled; the light end vertex as the recorder stores it).
+ * balance != 0 (caustic_weights="balance"), ENERGY mode: the kept path is also stored eye-first into
+ *   `scratch` (MAX_PATH_VERTICES per work item) and w_out[i] = the light technique's balance weight w_L of it
+ *   (pmc/technique_pdf.h, the same function of the stored path as the eye seeds' w_E).
  */
 #include "integrators/camera_path.h"
 #include "pmc/constants.h"
+#include "pmc/technique_pdf.h"
 
 /* 1: the eye-first path of n vertices with x1 non-specular and `n_spec` specular vertices is a
  * caustics path of the light-traced class (the same test the eye seeds use: pmc/constants.h) */
 inline int is_light_caustic(int n, int n_spec) { return n >= CAUSTIC_MIN_VERTICES && n_spec >= 1; }
 
+/* store the light subpath y_0..y_k with its camera connection eye-first: (camera, y_k, ..., y_0); returns
+ * the number of non-specular interior vertices (for path_class_of) */
+inline int store_eye_first(__global PathVertex *out, const __global Camera *cam, const PathVertex *y, int k,
+                           float3 wcam) {
+    int nv = k + 2;
+    PathVertex c0;
+    c0.p = cam->origin; c0.p.w = 1.0f;
+    c0.ng = (float4)(cam->forward.xyz, 0.0f);
+    c0.ns = (float4)(-wcam, 0.0f);
+    c0.u = 0.0f; c0.v = 0.0f; c0.prim = -1; c0.material = -1; c0.flags = VTX_CAMERA; c0.light = -1;
+    c0.pad0 = 0; c0.pad1 = 0;
+    out[0] = c0;
+    PathVertex x1 = y[k];
+    x1.flags &= ~(VTX_INSIDE | VTX_REFRACT);
+    if (dot(wcam, x1.ng.xyz) < 0.0f) x1.flags |= VTX_INSIDE;
+    out[1] = x1;
+    int nonspec = 1;
+    for (int m = 2; m < nv; ++m) {
+        out[m] = y[k + 1 - m];
+        if (m < nv - 1 && !(y[k + 1 - m].flags & VTX_SPECULAR)) nonspec += 1;
+    }
+    return nonspec;
+}
+
 __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global ulong *ids,
                              const __global float *R, const __global int *slots, int n, float scale,
                              __global float4 *energy_out, __global float2 *pos_out, __global int *cand_out,
-                             __global PathVertex *verts, __global PathHeader *hdr, __global uint *ray_acc) {
+                             __global PathVertex *verts, __global PathHeader *hdr, __global uint *ray_acc,
+                             int balance, float nE, float nL, __global float *w_out, __global PathVertex *scratch) {
     SceneData s = scene_bind(SCENE_ARGS);
     int i = get_global_id(0);
     if (i >= n) return;
@@ -131,6 +160,15 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
         energy_out[i] = (float4)(f, ok ? W : 0.0f);
         pos_out[i] = chosen_pos;
         cand_out[i] = n_cand;
+        if (balance) {
+            float wL = 1.0f;
+            if (ok) {
+                __global PathVertex *x = scratch + (size_t)i * MAX_PATH_VERTICES;
+                store_eye_first(x, cam, y, chosen_k, chosen_wcam);
+                wL = technique_weight(&s, x, chosen_k + 2, nE, nL, 1);
+            }
+            w_out[i] = wL;
+        }
     } else {
         PathHeader hh;
         hh.pool = POOL_CAUSTICS; hh.R = R[i]; hh.pad1 = 0;
@@ -138,22 +176,7 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
         if (ok) {
             __global PathVertex *out = verts + (size_t)slots[i] * MAX_PATH_VERTICES;
             int k = chosen_k, nv = k + 2;
-            PathVertex c0;
-            c0.p = cam->origin; c0.p.w = 1.0f;
-            c0.ng = (float4)(cam->forward.xyz, 0.0f);
-            c0.ns = (float4)(-chosen_wcam, 0.0f);
-            c0.u = 0.0f; c0.v = 0.0f; c0.prim = -1; c0.material = -1; c0.flags = VTX_CAMERA; c0.light = -1;
-            c0.pad0 = 0; c0.pad1 = 0;
-            out[0] = c0;
-            PathVertex x1 = y[k];
-            x1.flags &= ~(VTX_INSIDE | VTX_REFRACT);
-            if (dot(chosen_wcam, x1.ng.xyz) < 0.0f) x1.flags |= VTX_INSIDE;
-            out[1] = x1;
-            int nonspec = 1;
-            for (int m = 2; m < nv; ++m) {
-                out[m] = y[k + 1 - m];
-                if (m < nv - 1 && !(y[k + 1 - m].flags & VTX_SPECULAR)) nonspec += 1;
-            }
+            int nonspec = store_eye_first(out, cam, y, k, chosen_wcam);
             int v2_spec = (y[k - 1].flags & VTX_SPECULAR) != 0;
             hh.f = (float4)(f, W);
             hh.energy = W;

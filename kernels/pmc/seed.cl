@@ -8,17 +8,22 @@
  *   choice) re-traced and stored into the given population slots, with their headers.
  * The driver traces a whole pool in ENERGY mode, decides every chain count from the energies, and
  * records a seed into a slot whenever one of its chains starts (docs/pmc.md).
+ * balance != 0 (caustic_weights="balance"): ENERGY mode stores each path into `scratch` (MAX_PATH_VERTICES
+ *   per work item) and writes w_out[i] = the eye technique's balance weight w_E of the kept path when it is
+ *   in the caustic class (pmc/technique_pdf.h; nE eye positions per pixel, nL light paths), else 1.
  */
 #include "integrators/camera_path.h"
 #include "film.h"
 #include "pmc/constants.h"
+#include "pmc/technique_pdf.h"
 
 __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int pool,
                        const __global ulong *ids, const __global float2 *positions, const __global float *R,
                        const __global int *slots, int n,
                        __global float4 *energy_out, __global float4 *split_out, __global int *class_out, __global int *sig_out,
                        __global float4 *splat, __global float4 *track,
-                       __global PathVertex *verts, __global PathHeader *hdr, __global uint *ray_acc) {
+                       __global PathVertex *verts, __global PathHeader *hdr, __global uint *ray_acc,
+                       int balance, float nE, float nL, __global float *w_out, __global PathVertex *scratch) {
     SceneData s = scene_bind(SCENE_ARGS);
     int i = get_global_id(0);
     if (i >= n) return;
@@ -27,6 +32,7 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
     PathRecorder rec;
     rec.verts = 0;
     if (mode == SEED_MODE_RECORD) rec.verts = verts + (size_t)slots[i] * MAX_PATH_VERTICES;
+    else if (balance) rec.verts = scratch + (size_t)i * MAX_PATH_VERTICES;
     rec.split_mask = split_mask;
     rec.rng = rng_init(seed, RNG_PURPOSE_SEED, path_id, 0u);
     uint rays = 0;
@@ -38,6 +44,12 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
         split_out[i] = (float4)(rec.split_e, luminance(rec.split_e));
         class_out[i] = ok ? rec.chosen_class : 0;
         sig_out[i] = ok ? rec.chosen_sig : 0;
+        float wE = 1.0f;
+        if (balance && ok && sig_in_caustic_class(rec.chosen_sig)) {
+            if (rec.chosen_nee) rec.verts[rec.chosen_n - 1] = rec.light_vtx;
+            wE = technique_weight(&s, rec.verts, rec.chosen_n, nE, nL, 0);
+        }
+        if (balance) w_out[i] = wE;
         float r = R[i];
         if (all_finite3(rec.split_e) && max3(rec.split_e) > 0.0f)
             splat_add(splat, camera->width, camera->height, pos.x, pos.y, rec.split_e * r);
@@ -73,4 +85,17 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
         hdr[slots[i]] = h;
     }
     atomic_add(&ray_acc[i & 63], rays);
+}
+
+/* Both techniques' balance data of stored paths (tests): out[i] = (p_E, p_L reduced, w_E as the eye seeds
+ * evaluate it, w_L as the light seeds evaluate it) of the path in slots[i] (headers' n_vertices). */
+__kernel void pmc_technique_weights(SCENE_PARAMS, const __global PathVertex *verts, const __global PathHeader *hdr,
+                                    const __global int *slots, int n, float nE, float nL, __global float4 *out) {
+    SceneData s = scene_bind(SCENE_ARGS);
+    int i = get_global_id(0);
+    if (i >= n) return;
+    const __global PathVertex *x = verts + (size_t)slots[i] * MAX_PATH_VERTICES;
+    int nv = hdr[slots[i]].n_vertices;
+    TechniquePdfs t = technique_pdfs(&s, x, nv, 0);
+    out[i] = (float4)(t.pE, t.pL, technique_weight(&s, x, nv, nE, nL, 0), technique_weight(&s, x, nv, nE, nL, 1));
 }

@@ -69,6 +69,13 @@ class PMCERE:
                                    "paths: pt_classes must not contain 'diffuse' or 'caustic'")
         if self.caustics_pool is not None:
             caustic_weights(settings.caustic_weights, 1.0, 1, 1, 1)   # "not implemented" before any work
+        # caustic_weights="balance": per-path weights from the seed kernels (kernels/pmc/technique_pdf.h),
+        # with N_E = eye positions per pixel per iteration (a setting: N_uniform + N_variance / N_pixels)
+        self.balance = self.caustics_pool is not None and settings.caustic_weights == "balance"
+        if self.balance:
+            n_E = sum(p.n_uniform + getattr(p, "n_variance", 0) / self.n_pixels for p in self.pools
+                      if p is not self.caustics_pool)
+            pop.balance = (float(n_E), float(settings.n_caustics))
         self.R_G2C = None
         self.w_E, self.w_L = 1.0, 0.0   # caustic-class weights (fixed after the pre-pass, before any seed)
         self.light_scale = 1.0           # factor on the light seeds' energies ("paper" weights)
@@ -107,12 +114,13 @@ class PMCERE:
         self.next_path_id += n
         return ids
 
-    def eye_seed_weights(self, sig) -> np.ndarray:
-        """The factor of an eye seed's R from the caustics pool: w_E in the caustic class, else 1."""
+    def eye_seed_weights(self, sig, w_path=None) -> np.ndarray:
+        """The factor of an eye seed's R from the caustics pool: w_E in the caustic class, else 1 (w_E: the
+        constant, or with caustic_weights="balance" the path's own w_E(x), `w_path` from the kernel)."""
         sig = np.asarray(sig)
         if self.caustics_pool is None:
             return np.ones(sig.shape[0])
-        return np.where(in_caustic_class(sig), self.w_E, 1.0)
+        return np.where(in_caustic_class(sig), np.asarray(w_path) if self.balance else self.w_E, 1.0)
 
     def note_split_energy(self, split, R):
         self.stats["energy_split"] += float((split[:, 3] * np.asarray(R, np.float64)).sum())
@@ -138,7 +146,10 @@ class PMCERE:
             self.w_E, self.w_L, n_expect, self.light_scale = caustic_weights(self.set.caustic_weights, self.R_G2C, self.n_pixels,
                                                            self.set.n_uniform, self.set.n_caustics)
             self.w_L += self.PLANTED_WEIGHT_ERROR
-            self.stats.update({"caustic_w_E": self.w_E, "caustic_w_L": self.w_L, "N_expect": n_expect,
+            per_path = self.balance   # the weights are the paths' own (NaN constants): report None
+            self.stats.update({"caustic_w_E": None if per_path else self.w_E,
+                               "caustic_w_L": None if per_path else self.w_L, "N_expect": n_expect,
+                               "caustic_N_E": self.population.balance[0] if per_path else None,
                                "caustic_light_scale": self.light_scale})
 
     # -- outer iteration ----------------------------------------------------------------------------

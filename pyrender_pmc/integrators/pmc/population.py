@@ -59,14 +59,30 @@ class Population:
         self.c_out = cl.Buffer(C, mf.READ_WRITE, n * 4)
         self.g_out = cl.Buffer(C, mf.READ_WRITE, n * 4)
         self.p_out = cl.Buffer(C, mf.READ_WRITE, n * 8)
+        self.w_out = cl.Buffer(C, mf.READ_WRITE, n * 4)
         self.scene_args = dscene.args()
         self._live = []
+        # caustic_weights="balance": (N_E eye positions per pixel, N_L light paths) per iteration; the seed
+        # kernels then return each path's balance weight (kernels/pmc/technique_pdf.h) in last_weights
+        self.balance = None
+        self._scratch = None
+        self.last_weights = None
 
     # -- plumbing -------------------------------------------------------------------------------
     def _zeros(self, nbytes):
         b = self.cl.Buffer(self.ctx.context, self.cl.mem_flags.READ_WRITE, int(nbytes))
         self.cl.enqueue_fill_buffer(self.queue, b, np.uint32(0), 0, int(nbytes))
         return b
+
+    def balance_args(self):
+        """The trailing (balance, nE, nL, w_out, scratch) arguments of the seed kernels."""
+        if self.balance is None:
+            return (np.int32(0), np.float32(0), np.float32(0), self.w_out, self.w_out)
+        if self._scratch is None:   # one stored path per work item of a launch
+            self._scratch = self.cl.Buffer(self.ctx.context, self.cl.mem_flags.READ_WRITE,
+                                           SEED_CHUNK * self.maxv * layout.PATH_VERTEX.itemsize)
+        nE, nL = self.balance
+        return (np.int32(1), np.float32(nE), np.float32(nL), self.w_out, self._scratch)
 
     def launch(self, kernel, n, *args):
         g = ((int(n) + LOCAL - 1) // LOCAL) * LOCAL
@@ -113,6 +129,7 @@ class Population:
         sp = np.zeros((N, 4), np.float32)
         cls = np.zeros(N, np.int32)
         sig = np.zeros(N, np.int32)
+        w = np.ones(N, np.float32)
         splat = self.splat if into_image else self.scratch_splat
         key = self.seed if seed is None else np.uint32(seed)
         for a in range(0, N, SEED_CHUNK):
@@ -122,13 +139,16 @@ class Population:
                         np.int32(pool), self.buf(ids[a:b].astype(np.uint64)),
                         self.buf(positions[a:b].astype(np.float32)), self.buf(np.asarray(R[a:b], np.float32)),
                         self.buf(np.zeros(1, np.int32)), np.int32(n), self.e_out, self.s_out, self.c_out, self.g_out,
-                        splat, self.track, self.verts, self.hdr, self.ray_acc)
+                        splat, self.track, self.verts, self.hdr, self.ray_acc, *self.balance_args())
             cl.enqueue_copy(self.queue, f[a:b], self.e_out)
             cl.enqueue_copy(self.queue, sp[a:b], self.s_out)
             cl.enqueue_copy(self.queue, cls[a:b], self.c_out)
             cl.enqueue_copy(self.queue, sig[a:b], self.g_out)
+            if self.balance is not None:
+                cl.enqueue_copy(self.queue, w[a:b], self.w_out)
             self.sync()
         self._collect_seed_rays()
+        self.last_weights = w.astype(np.float64)   # w_E of each kept path in the caustic class (balance), else 1
         return f[:, :3].astype(np.float64), f[:, 3].astype(np.float64), sp.astype(np.float64), cls, sig
 
     def record(self, positions, ids, R, pool: int, split_mask: int, slots):
@@ -140,7 +160,7 @@ class Population:
                     np.int32(pool), self.buf(np.asarray(ids, np.uint64)), self.buf(np.asarray(positions, np.float32)),
                     self.buf(np.asarray(R, np.float32)), self.buf(np.asarray(slots, np.int32)), np.int32(n),
                     self.e_out, self.s_out, self.c_out, self.g_out, self.scratch_splat, self.track, self.verts, self.hdr,
-                    self.ray_acc)
+                    self.ray_acc, np.int32(0), np.float32(0), np.float32(0), self.w_out, self.w_out)
         self.sync()
         self._collect_seed_rays()
 
@@ -156,6 +176,9 @@ class Population:
         f = np.zeros((N, 4), np.float32)
         pos = np.zeros((N, 2), np.float32)
         cand = np.zeros(N, np.int32)
+        w = np.ones(N, np.float32)
+        bal = self.balance_args() if mode == K.SEED_MODE_ENERGY else \
+            (np.int32(0), np.float32(0), np.float32(0), self.w_out, self.w_out)
         if mode == K.SEED_MODE_RECORD:
             assert N <= self.P
         for a in range(0, N, SEED_CHUNK):
@@ -165,14 +188,31 @@ class Population:
             self.launch(self.k_light, n, *self.scene_args, self.seed, np.int32(mode),
                         self.buf(np.asarray(ids[a:b], np.uint64)), self.buf(np.asarray(R[a:b], np.float32)),
                         self.buf(sl), np.int32(n), np.float32(scale), self.e_out, self.p_out, self.c_out,
-                        self.verts, self.hdr, self.ray_acc)
+                        self.verts, self.hdr, self.ray_acc, *bal)
             if mode == K.SEED_MODE_ENERGY:
                 cl.enqueue_copy(self.queue, f[a:b], self.e_out)
                 cl.enqueue_copy(self.queue, pos[a:b], self.p_out)
                 cl.enqueue_copy(self.queue, cand[a:b], self.c_out)
+                if self.balance is not None:
+                    cl.enqueue_copy(self.queue, w[a:b], self.w_out)
             self.sync()
         self._collect_seed_rays()
+        if mode == K.SEED_MODE_ENERGY:
+            self.last_weights = w.astype(np.float64)   # w_L of each kept path (balance), else 1
         return f[:, :3].astype(np.float64), f[:, 3].astype(np.float64), pos, cand
+
+    def technique_weights(self, slots, nE: float, nL: float):
+        """(p_E, p_L, w_E, w_L) of the stored paths in `slots` (kernels/pmc/technique_pdf.h; for tests)."""
+        slots = np.asarray(slots, np.int32)
+        n = slots.size
+        out = np.zeros((n, 4), np.float32)
+        ob = self.cl.Buffer(self.ctx.context, self.cl.mem_flags.WRITE_ONLY, max(n, 1) * 16)
+        k = self.prg_seed.kernel("pmc_technique_weights")
+        self.launch(k, n, *self.scene_args, self.verts, self.hdr, self.buf(slots), np.int32(n), np.float32(nE),
+                    np.float32(nL), ob)
+        self.cl.enqueue_copy(self.queue, out, ob)
+        self.sync()
+        return out.astype(np.float64)
 
     def headers(self):
         h = np.empty(self.P, layout.PATH_HEADER)

@@ -61,9 +61,10 @@ def pixel_seed_batch(driver, pool_id: int, positions: np.ndarray, R: np.ndarray,
     f, W, split, cls, sig = pop.trace_energies(positions, ids, R, pool_id, driver.split_mask)
     driver.note_split_energy(split, R)
     # the caustics pool's weight of eye seeds in its class (a function of the traced path; a constant
-    # fixed before sampling): R = R_pixel x (w_E if in the class else 1). The split classes' energies,
+    # fixed before sampling, or with caustic_weights="balance" the path's own w_E(x) from the kernel):
+    # R = R_pixel x (w_E if in the class else 1). The split classes' energies,
     # splatted above with R_pixel, never are in the class (settings check).
-    R = np.asarray(R, np.float64) * driver.eye_seed_weights(sig)
+    R = np.asarray(R, np.float64) * driver.eye_seed_weights(sig, pop.last_weights)
 
     def recorder(idx, slots, R_dep, positions=positions, ids=ids):  # R_dep: the final R (or 1)
         pop.record(positions[idx], ids[idx], R_dep, pool_id, driver.split_mask, slots)

@@ -20,9 +20,14 @@ Weights (settings.caustic_weights), constants fixed before sampling:
   "paper":    the paper's literal R_caustics = N_expect/(N_L + N_expect) for both, with each light seed's
               energy scaled by N_L/N_expect (the mean energy of one eye-found caustic seed), which makes
               it unbiased; needs R_G2C > 0 (else a clear error).
-  "balance":  not implemented (a clear error).
+  "balance":  per path, the balance heuristic over the two techniques' densities of the path
+              (kernels/pmc/technique_pdf.h): w_E(x) = N_E p_E / (N_E p_E + N_L p_L), w_L(x) = 1 − w_E(x),
+              N_E eye positions per pixel and N_L light paths per iteration; computed in the seed kernels
+              from the stored path (eye seeds in 𝒞: R = R_pixel w_E(x); light seeds: R = w_L(x)).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -57,7 +62,11 @@ def caustic_weights(mode: str, R_G2C: float, n_pixels: int, n_uniform: int, n_L:
                                    "in the caustic class); use caustic_weights='constant'")
         R_c = n_expect / (n_L + n_expect)
         return R_c, R_c, n_expect, n_L / n_expect
-    raise PyrenderPMCError(f"caustic_weights={mode!r} is not implemented yet (available: 'constant', 'paper')")
+    if mode == "balance":
+        # per path, in the seed kernels: no constants (NaN marks them as per-path)
+        return math.nan, math.nan, n_expect, 1.0
+    raise PyrenderPMCError(f"caustic_weights={mode!r} is not implemented (available: 'constant', 'balance', "
+                           "'paper')")
 
 
 class CausticsPool(Pool):
@@ -81,7 +90,10 @@ class CausticsPool(Pool):
         keep = np.nonzero(W > 0)[0]   # the others carry no energy: dropping them changes nothing
         self.kept += int(keep.size)
         ids, f, W, pos = ids[keep], f[keep], W[keep], pos[keep]
-        R = np.full(keep.size, driver.w_L)
+        if driver.balance:   # w_L(x) of each kept path, from the kernel (+ the test hook's planted error)
+            R = pop.last_weights[keep] + driver.PLANTED_WEIGHT_ERROR
+        else:
+            R = np.full(keep.size, driver.w_L)
 
         def recorder(idx, slots, R_dep, ids=ids, scale=scale):
             pop.trace_light(K.SEED_MODE_RECORD, ids[idx], R_dep, slots, scale)
