@@ -12,7 +12,7 @@ from pyrender_pmc.integrators.pmc import constants as K
 from pyrender_pmc.integrators.pmc.pools import VariancePixelPool, caustic_weights, in_caustic_class, tvi
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from test_pmc_lens import CLIGHT, caustic_target, mirror_scene
+from test_pmc_lens import CLIGHT, LE, camera_rays, caustic_target, mirror_scene
 
 
 # ---- tvi and the perceptual-variance pool ------------------------------------------------------------
@@ -80,8 +80,10 @@ def test_caustic_class_signature():
         "constant", 0.1, 100, 2, 30)[1])
     with pytest.raises(Exception, match="R_G2C > 0"):
         caustic_weights("paper", 0.0, 100, 2, 30)
+    bE, bL, bne, bls = caustic_weights("balance", 0.1, 100, 2, 20)   # per path: no constants
+    assert math.isnan(bE) and math.isnan(bL) and bne == pytest.approx(20) and bls == 1
     with pytest.raises(Exception, match="not implemented"):
-        caustic_weights("balance", 0.1, 100, 2, 20)
+        caustic_weights("heuristic", 0.1, 100, 2, 20)
 
 
 def test_light_pool_alone_equals_the_mirrored_irradiance():
@@ -100,7 +102,13 @@ def test_light_pool_alone_equals_the_mirrored_irradiance():
         ix, iy = np.floor(b.positions[:, 0]).astype(int), np.floor(b.positions[:, 1]).astype(int)
         np.add.at(imgs[r], (iy, ix), b.W)
     assert pool.stats()["seeds_kept"] > 0
-    # analytic: per pixel, mean over the pixel and integral over the light of C(u, y)
+    ref = mirror_caustic_reference(sc, res)
+    _assert_mirror_blocks_agree(imgs, ref)
+
+
+def mirror_caustic_reference(sc, res, with_emitter=False):
+    """The mirror scene's analytic image (E D S L only; with_emitter: plus the light quad the camera sees,
+    E L): per pixel, mean over the pixel and integral over the light of C(u, y)."""
     rng = np.random.default_rng(7)
     cam = camera_record(sc)[0]
     n = 8192                    # (u, y) samples per pixel
@@ -111,8 +119,19 @@ def test_light_pool_alone_equals_the_mirrored_irradiance():
         y = CLIGHT[0] + rng.random((res * n, 1)) * (CLIGHT[1] - CLIGHT[0]) + \
             rng.random((res * n, 1)) * (CLIGHT[3] - CLIGHT[0])
         ref[j] = caustic_target(cam, u, y)[0].reshape(res, n).mean(1) * area
+        if with_emitter:   # the light faces +y, the camera above it sees its emitting side
+            o, d = camera_rays(cam, u)
+            s2 = (CLIGHT[0, 1] - o[1]) / d[:, 1]
+            bc = o[None] + s2[:, None] * d
+            seen = (s2 > 0) & (np.abs(bc[:, 0]) <= 0.25) & (np.abs(bc[:, 2]) <= 0.25)
+            ref[j] += LE * seen.reshape(res, n).mean(1)
     assert ref.max() > 0
-    # z-test per 4x4 region over the repetitions
+    return ref
+
+
+def _assert_mirror_blocks_agree(imgs, ref):
+    """z-test per 4x4 region over the repetitions (imgs: (reps, res, res) luminance), whole image 2 %."""
+    reps, res = imgs.shape[0], imgs.shape[1]
     B = 4
     blk = imgs.reshape(reps, res // B, B, res // B, B).sum(axis=(2, 4))
     rb = ref.reshape(res // B, B, res // B, B).sum(axis=(1, 3))
@@ -121,7 +140,7 @@ def test_light_pool_alone_equals_the_mirrored_irradiance():
     z = (m[lit] - rb[lit]) / np.maximum(se[lit], 1e-3 * rb[lit])
     assert np.all(np.abs(z) < stats.t.isf(1e-4 / lit.sum(), reps - 1)), (z, m, rb)
     assert np.all(m[~lit] <= 0.02 * rb.max() + 3 * se[~lit])
-    print("light pool / analytic:", m.sum() / rb.sum(), "max abs z:", np.abs(z).max(), "lit blocks:", lit.sum())
+    print("mirror seeds / analytic:", m.sum() / rb.sum(), "max abs z:", np.abs(z).max(), "lit blocks:", lit.sum())
     # whole image within 2 %
     assert m.sum() == pytest.approx(rb.sum(), rel=0.02)
 
@@ -201,7 +220,8 @@ def _assert_seed_measure_agrees(imgs, ref):
     return tg, tc
 
 
-@pytest.mark.parametrize("mode", list(SEED_MEASURE) + ["caustics/paper"])
+@pytest.mark.parametrize("mode", list(SEED_MEASURE) + ["caustics/paper", "caustics/balance",
+                                                        "variance+caustics/balance"])
 def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
     """With fixed pools and seeds, the expected deposited energy per pixel (= the seeds' weighted energy,
     which the chains conserve) equals the stratified case's, i.e. the image."""
@@ -213,15 +233,128 @@ def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
         assert st["light_paths"] == 40 * d.set.n_caustics and 0 < st["seeds_kept"] <= st["candidates"]
         if weights == "paper":
             assert d.w_E == d.w_L and d.light_scale > 1
+        elif weights == "balance":
+            eye, light = d.batches[-2], d.batches[-1]
+            assert d.balance and np.all((light.R > 0) & (light.R <= 1)) and np.all(eye.R <= 1)
         else:
             assert 0 < d.w_E < 1 and d.w_E + d.w_L == pytest.approx(1.0)
 
 
-def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch):
-    imgs, d = seed_measure_images(cbox_ds32, "caustics", 40, planted=0.05, monkeypatch=monkeypatch)
-    assert d.w_E + d.w_L == pytest.approx(1.05)
+@pytest.mark.parametrize("weights", ["constant", "balance"])
+def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch, weights):
+    imgs, d = seed_measure_images(cbox_ds32, "caustics", 40, planted=0.05, monkeypatch=monkeypatch,
+                                  weights=weights)
+    if weights == "constant":
+        assert d.w_E + d.w_L == pytest.approx(1.05)
     with pytest.raises(AssertionError, match="caustic t"):
         _assert_seed_measure_agrees(imgs, cbox_ref[1])
+
+
+# ---- caustic_weights="balance": per-path weights from both techniques' densities --------------------
+
+def _balance_driver(ds, defines=None, population=512, **kw):
+    d = PMCERE(ds, PMCSettings(population=population, regeneration="caustics", caustic_weights="balance",
+                               **{**dict(n_uniform=4, n_caustics=8192), **kw}), seed=4, defines=defines)
+    d.estimate_mean_energy()
+    return d
+
+
+def _balance_weights_of_stored_paths(d, n_eye_pp=16):
+    """(light: kernel w_L, (p_E, p_L, w_E, w_L) of the stored paths, their vertices), (eye: the same for the
+    eye seeds in the caustic class): each stored path evaluated from both sides (technique_pdf.h)."""
+    from pyrender_pmc import layout
+    from pyrender_pmc.integrators.pmc.pools import stratified_positions
+    pop = d.population
+    b = d.caustics_pool.draw(0, d)
+    n = min(b.n, pop.P)
+    b.record(np.arange(n), np.arange(n), b.R[:n])
+    pop.sync()
+
+    def verts():
+        v = np.empty(pop.P * d.maxv, layout.PATH_VERTEX)
+        pop.cl.enqueue_copy(pop.queue, v, pop.verts)
+        pop.sync()
+        return v.reshape(pop.P, d.maxv)
+
+    light = (b.R[:n], pop.technique_weights(np.arange(n), *pop.balance), verts()[:n])
+    pos = stratified_positions(d.rng, d.width, d.height, np.full(d.n_pixels, n_eye_pp))
+    ids = d.new_path_ids(pos.shape[0])
+    _, W, _, _, sig = pop.trace_energies(pos, ids, np.ones(pos.shape[0], np.float32), K.POOL_PIXEL, d.split_mask)
+    wk = pop.last_weights
+    sel = np.nonzero(in_caustic_class(sig) & (W > 0))[0][:pop.P]
+    assert sel.size > 0
+    pop.record(pos[sel], ids[sel], np.ones(sel.size, np.float32), K.POOL_PIXEL, d.split_mask, np.arange(sel.size))
+    eye = (wk[sel], pop.technique_weights(np.arange(sel.size), *pop.balance), verts()[:sel.size])
+    return light, eye
+
+
+def _assert_balance_weights_consistent(light, eye):
+    for w_kernel, tw, _ in (light, eye):
+        assert np.all(np.isfinite(tw)) and np.all(tw[:, 2:] >= 0) and np.all(tw[:, 2:] <= 1)
+        np.testing.assert_allclose(tw[:, 2] + tw[:, 3], 1.0, atol=1e-4)   # w_E (eye side) + w_L (light side)
+    np.testing.assert_allclose(light[0], light[1][:, 3], atol=1e-5)   # the light seeds' R is their path's w_L
+    np.testing.assert_allclose(eye[0], eye[1][:, 2], atol=1e-5)       # the eye seeds' factor is their path's w_E
+
+
+def test_balance_weights_sum_to_one_and_match_the_mirror_densities():
+    """Mirror scene (E D S L): both techniques' weights of the same stored path sum to 1, the seeds carry
+    them, and the densities are the analytic ones: p_E = N_pixels We cos_cam |cos_1| / d^2 x 1/pi (raster
+    point uniform in its pixel, cosine BSDF sample at the floor; the mirror is a delta), p_L = pmf/area x
+    1/pi (cosine emission, projected solid angle); the G of the floor-mirror-light edge cancels."""
+    res = 16
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
+    d = _balance_driver(ds, pt_classes=())
+    light, eye = _balance_weights_of_stored_paths(d)
+    _assert_balance_weights_consistent(light, eye)
+    cam = camera_record(sc)[0]
+    area = float(np.linalg.norm(np.cross(CLIGHT[1] - CLIGHT[0], CLIGHT[3] - CLIGHT[0])))
+    for _, tw, v in (light, eye):
+        assert np.all(v[:, 3]["light"] >= 0) and np.all(v[:, 2]["flags"] & 4)   # camera, floor, mirror, light
+        o = v[:, 0]["p"][:, :3]
+        dc = v[:, 1]["p"][:, :3] - o
+        d2 = (dc * dc).sum(1)
+        w = dc / np.sqrt(d2)[:, None]
+        cos_cam = np.abs(w @ np.asarray(cam["forward"][:3], np.float64))
+        cos1 = np.abs(w[:, 1])                       # the floor's normal is +y
+        We = 1.0 / (float(cam["image_plane_area"]) * cos_cam ** 4)
+        pE = res * res * We * cos_cam * cos1 / d2 / math.pi
+        pL = 1.0 / area / math.pi
+        np.testing.assert_allclose(tw[:, 0], pE, rtol=2e-3)
+        np.testing.assert_allclose(tw[:, 1], pL, rtol=2e-3)
+        nE, nL = d.population.balance
+        np.testing.assert_allclose(tw[:, 2], nE * pE / (nE * pE + nL * pL), rtol=2e-3, atol=1e-7)
+
+
+def test_balance_weights_sum_to_one_on_the_cornell_box(cbox_ds32):
+    """The glass sphere's caustics (refraction chains, D D S S L through the NEE branch, longer paths):
+    both sides' weights of every stored path sum to 1; a planted error in the light side's density (its
+    emission pdf loses the 1/cos: -D PMC_TEST_PL_DROP_COSINE) breaks it."""
+    d = _balance_driver(cbox_ds32)
+    light, eye = _balance_weights_of_stored_paths(d, n_eye_pp=32)
+    _assert_balance_weights_consistent(light, eye)
+    assert np.any(light[2]["flags"][:, 2:6] & 16)   # some stored paths refract
+    print("balance w_E: light seeds", light[1][:, 2].mean(), "eye seeds", eye[1][:, 2].mean())
+    bad = _balance_driver(cbox_ds32, defines={"PMC_TEST_PL_DROP_COSINE": 1})
+    with pytest.raises(AssertionError):
+        _assert_balance_weights_consistent(*_balance_weights_of_stored_paths(bad, n_eye_pp=32))
+
+
+def test_seed_measure_of_the_mirror_caustic_with_balance_weights():
+    """Eye seeds (w_E(x)) and light seeds (w_L(x)) of the mirror scene, every seed flushed, against the
+    analytic image."""
+    res = 16
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
+    imgs, d = seed_measure_images(ds, "caustics", 12, weights="balance")
+    assert d.balance and d.stats["caustic_w_E"] is None
+    ref_c = mirror_caustic_reference(sc, res)
+    seen = mirror_caustic_reference(sc, res, with_emitter=True) > ref_c + 1e-9
+    # the pixels that see the light (E L, a split class splatted at 4 stratified positions: noisy edges)
+    # are left out: there the image keeps the reference value
+    L = lum(imgs)
+    L[:, seen] = ref_c[seen]
+    _assert_mirror_blocks_agree(L, ref_c)
 
 
 @pytest.mark.slow
