@@ -39,6 +39,8 @@ def cmd_render(a) -> int:
     scene = load_scene(scene_path)
     extra = {}
     spp = None if a.time is not None else a.spp
+    if getattr(a, "save_maps", False) and a.method != "pmc-er-e":
+        raise PyrenderPMCError("--save-maps is for --method pmc-er-e (the path tracer has no β or seed maps)")
     if a.method == "pmc-er-e":
         if a.spp is not None:
             raise PyrenderPMCError("--spp is for --method pt; pmc-er-e's budget is --S/--T/--population (or --time)")
@@ -55,6 +57,10 @@ def cmd_render(a) -> int:
     res.save(exr)
     res.save(png, exposure=a.exposure)
     st = res.stats
+    if getattr(a, "save_maps", False):   # β / seed-count heatmaps next to the image
+        from .maps import save_maps
+        for p in save_maps(st.get("maps", {}), exr.with_suffix("")):
+            print(f"wrote {p}")
     if a.method == "pt":
         what = (f"{st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
                 f"{st['rays_per_second'] / 1e6:.2f} Mrays/s")
@@ -133,6 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_cli_options(r.add_argument_group("pmc-er-e options (docs/pmc.md; generated from PMCSettings)"))
     r.add_argument("--max-segments", type=int, default=None, help="maximum path length in segments (default: scene's, 32)")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    r.add_argument("--save-maps", action="store_true",
+                   help="pmc-er-e: also write NAME_beta / NAME_seeds (.exr values, .png heatmap; pyrender_pmc/maps.py)")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_render)
     d = sub.add_parser("devices", help="list OpenCL devices")

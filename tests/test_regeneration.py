@@ -414,3 +414,54 @@ def test_variance_pool_maps_are_written(tmp_path):
     paths = pool.save_maps(tmp_path / "v")
     assert sorted(p.name for p in paths) == ["v_beta.exr", "v_beta.png", "v_counts.exr", "v_counts.png"]
     np.testing.assert_allclose(pp.read_image(tmp_path / "v_counts.exr")[..., 0], pool.counts)
+
+
+# ---- outputs: the β map, the seed counts and the caustics pool's yield ------------------------------
+
+def test_render_result_carries_the_maps(tmp_path):
+    """stats["maps"]: HxW β (the variance pool's last draw), seeds per pixel (all pools, all iterations),
+    kept light seeds per pixel; the caustics pool's yield; pyrender_pmc.maps.save_maps writes them."""
+    from pyrender_pmc.maps import save_maps
+    res = 16
+    sc = mirror_scene(res)
+    r = pp.render(sc, method="pmc-er-e", resolution=(res, res), seed=1, population=256, mutations=4, S=2,
+                  regeneration="variance+caustics", n_variance=512, n_caustics=4096, pt_classes=(),
+                  caustic_weights="balance")
+    m, st = r.stats["maps"], r.stats
+    assert set(m) == {"beta", "seed_counts", "caustic_seeds"}
+    assert all(np.shape(a) == (res, res) for a in m.values())
+    cs = st["pools"]["caustics"]
+    assert m["seed_counts"].sum() == st["seeds_traced"] == 2 * (res * res + 512) + cs["seeds_kept"]
+    assert m["caustic_seeds"].sum() == cs["seeds_kept"] > 0
+    assert cs["yield"] == pytest.approx(cs["seeds_kept"] / cs["light_paths"])
+    assert np.all(m["beta"] >= 0) and m["beta"].max() > 0
+    # the eye positions: N_uniform + N_variance(i,j) per pixel per iteration
+    assert np.all(m["seed_counts"] - m["caustic_seeds"] >= 2)
+    paths = save_maps(m, tmp_path / "img")
+    assert sorted(p.name for p in paths) == sorted(f"img_{n}.{e}" for n in ("beta", "seeds", "caustic_seeds")
+                                                   for e in ("exr", "png"))
+    np.testing.assert_allclose(pp.read_image(tmp_path / "img_seeds.exr")[..., 0], m["seed_counts"])
+    np.testing.assert_allclose(pp.read_image(tmp_path / "img_beta.exr")[..., 0], m["beta"], rtol=1e-6)
+    # stratified pool: seed counts, no β
+    r2 = pp.render(sc, method="pmc-er-e", resolution=(res, res), seed=1, population=256, mutations=4, S=1,
+                   pt_classes=())
+    assert set(r2.stats["maps"]) == {"seed_counts"} and np.all(r2.stats["maps"]["seed_counts"] == 1)
+
+
+def test_cli_save_maps(tmp_path, cbox_path):
+    import subprocess
+    import sys
+    out = tmp_path / "cb"
+    cmd = [sys.executable, "-m", "pyrender_pmc.cli", "render", str(cbox_path), "-o", str(out), "-q",
+           "--method", "pmc-er-e", "--resolution", "8x8", "--S", "1", "--population", "128", "--mutations", "2",
+           "--regeneration", "variance", "--n-variance", "64"]
+    p = subprocess.run(cmd + ["--save-maps"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    for n in ("cb.exr", "cb.png", "cb_beta.exr", "cb_beta.png", "cb_seeds.exr", "cb_seeds.png"):
+        assert (tmp_path / n).is_file(), n
+    seeds = pp.read_image(tmp_path / "cb_seeds.exr")[..., 0]
+    assert seeds.shape == (8, 8) and seeds.sum() == 64 + 64 and seeds.min() >= 1
+    p = subprocess.run([sys.executable, "-m", "pyrender_pmc.cli", "render", str(cbox_path), "-o",
+                        str(tmp_path / "pt"), "-q", "--spp", "1", "--resolution", "8x8", "--save-maps"],
+                       capture_output=True, text=True)
+    assert p.returncode != 0 and "--save-maps" in p.stderr

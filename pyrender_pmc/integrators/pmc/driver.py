@@ -431,6 +431,28 @@ class PMCERE:
     def rays(self):
         return self.population.rays()
 
+    def maps(self) -> dict:
+        """HxW maps (pyrender_pmc/maps.py): the variance pool's last β, the seeds per pixel of all pools and
+        iterations, and the caustics pool's kept light seeds per pixel."""
+        H, W = self.height, self.width
+        counts = np.zeros((H, W))
+        caustic = np.zeros((H, W))
+        for b in self.batches:
+            if not b.n:
+                continue
+            ix = np.clip(np.floor(b.positions[:, 0]).astype(np.int64), 0, W - 1)
+            iy = np.clip(np.floor(b.positions[:, 1]).astype(np.int64), 0, H - 1)
+            np.add.at(counts, (iy, ix), 1.0)
+            if b.pool_id == K.POOL_CAUSTICS:
+                np.add.at(caustic, (iy, ix), 1.0)
+        out = {"seed_counts": counts}
+        beta = next((p.beta for p in self.pools if getattr(p, "beta", None) is not None), None)
+        if beta is not None:
+            out["beta"] = np.asarray(beta, np.float64)
+        if self.caustics_pool is not None:
+            out["caustic_seeds"] = caustic
+        return out
+
     def finish_stats(self):
         s = self.stats
         tried_total = self.pert[:, 0].sum()
@@ -460,6 +482,10 @@ class PMCERE:
         s["unmovable_mutation_share"] = float(self.pert[K.PERTURB_NONE, 0] / tried_total) if tried_total else 0.0
         s["pt_classes"] = list(self.set.pt_classes)
         s["pools"] = {p.name: p.stats() for p in self.pools}
+        if self.caustics_pool is not None:
+            st = s["pools"]["caustics"]
+            st["yield"] = st["seeds_kept"] / st["light_paths"] if st["light_paths"] else 0.0
+        s["maps"] = self.maps()
         Rs = [b.R for b in self.batches if b.n]
         s["R_range"] = [float(min(r.min() for r in Rs)), float(max(r.max() for r in Rs))] if Rs else [1.0, 1.0]
         s["iterations"] = self.iterations
