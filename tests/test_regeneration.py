@@ -465,3 +465,43 @@ def test_cli_save_maps(tmp_path, cbox_path):
                         str(tmp_path / "pt"), "-q", "--spp", "1", "--resolution", "8x8", "--save-maps"],
                        capture_output=True, text=True)
     assert p.returncode != 0 and "--save-maps" in p.stderr
+
+
+# ---- the dragon: variance+caustics against the stored path-traced reference --------------------------
+
+DRAGON_RES = (40, 30)
+DRAGON_CROP = (19, 27, 18, 30)   # benchmark.caustic_crop [144, 150, 240, 220] at 320x240, /8 (rows, cols)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("weights", ["constant", "balance"])
+def test_dragon_variance_caustics_agrees_with_the_stored_reference(weights):
+    """scenes/dragon at 40x30 (benchmarks/references/dragon_160.npz, 9872 spp at 160x120, box-filtered 4x4),
+    10 seeds of regeneration="variance+caustics": whole-image and caustic-crop t (|t| < t_{1e-4, 9}), with
+    their power checked on the same images (a 15 % global or 20 % crop error is rejected). The block χ² of
+    tests/test_pmc.py is not used: it rejects even the path tracer against its own reference here (χ² ≈ 990
+    over 70 blocks, 10 seeds x 128 spp): glass seen through glass and the caustic make every block's
+    per-seed distribution heavy-tailed (rare bright paths), so its t over 10 seeds is not t-distributed."""
+    from pyrender_pmc import metrics
+    from pyrender_pmc.testing.agreement import block_statistic, scaled_reference, thresholds
+    import pathlib
+    root = pathlib.Path(__file__).resolve().parents[1]
+    ref = metrics.load_reference(root / "benchmarks" / "references" / "dragon_160.npz")
+    W, H = DRAGON_RES
+    f = ref.image.shape[0] // H
+    R = np.asarray(ref.image, np.float64).reshape(H, f, W, f, 3).mean(axis=(1, 3))
+    sc = pp.load_scene(root / "scenes" / "dragon" / "dragon.json")
+    imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=DRAGON_RES, seed=s, population=256, mutations=8,
+                               S=12, regeneration="variance+caustics", n_variance=300, n_caustics=2048,
+                               caustic_weights=weights).image for s in range(300, 310)])
+    _, _, tw, tc = block_statistic(imgs, R, 4, DRAGON_CROP)
+    t_max = thresholds(len(imgs))[1]
+    print(f"dragon {weights}: t whole {tw:.2f}, t crop {tc:.2f} (|t| < {t_max:.2f})")
+    assert abs(tw) < t_max and abs(tc) < t_max, (tw, tc)
+    # the stated sensitivity, on the same images: a 15 % global or a 20 % caustic-crop error is rejected
+    # (measured: 10 seeds' whole-image mean is ~1.4 % uncertain, but it came out -5 % (t -3.7, seeds 300-309)
+    # and +2.7 % (seeds 310-319): heavy tails, so this test sees gross errors only)
+    tw_f = [block_statistic(imgs, R * fac)[2] for fac in (0.85, 1.15)]
+    tc_f = [block_statistic(imgs, scaled_reference(R, fac, DRAGON_CROP), 4, DRAGON_CROP)[3] for fac in (0.8, 1.2)]
+    print("power: t whole at 0.85 / 1.15", np.round(tw_f, 2), "t crop at 0.8 / 1.2", np.round(tc_f, 2))
+    assert min(abs(t) for t in tw_f) > t_max and min(abs(t) for t in tc_f) > t_max
