@@ -73,7 +73,7 @@ class PMCERE:
         # with N_E = eye positions per pixel per iteration (a setting: N_uniform + N_variance / N_pixels)
         self.balance = self.caustics_pool is not None and settings.caustic_weights == "balance"
         if self.balance:
-            n_E = sum(p.n_uniform + getattr(p, "n_variance", 0) / self.n_pixels for p in self.pools
+            n_E = sum(getattr(p, "n_uniform", 0) + getattr(p, "n_variance", 0) / self.n_pixels for p in self.pools
                       if p is not self.caustics_pool)
             pop.balance = (float(n_E), float(settings.n_caustics))
         self.R_G2C = None
