@@ -12,7 +12,7 @@ from pyrender_pmc.integrators.pmc import constants as K
 from pyrender_pmc.integrators.pmc.pools import VariancePixelPool, caustic_weights, in_caustic_class, tvi
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from test_pmc_lens import CLIGHT, caustic_target, mirror_scene
+from test_pmc_lens import CLIGHT, LE, camera_rays, caustic_target, mirror_scene
 
 
 # ---- tvi and the perceptual-variance pool ------------------------------------------------------------
@@ -80,8 +80,10 @@ def test_caustic_class_signature():
         "constant", 0.1, 100, 2, 30)[1])
     with pytest.raises(Exception, match="R_G2C > 0"):
         caustic_weights("paper", 0.0, 100, 2, 30)
+    bE, bL, bne, bls = caustic_weights("balance", 0.1, 100, 2, 20)   # per path: no constants
+    assert math.isnan(bE) and math.isnan(bL) and bne == pytest.approx(20) and bls == 1
     with pytest.raises(Exception, match="not implemented"):
-        caustic_weights("balance", 0.1, 100, 2, 20)
+        caustic_weights("heuristic", 0.1, 100, 2, 20)
 
 
 def test_light_pool_alone_equals_the_mirrored_irradiance():
@@ -100,7 +102,13 @@ def test_light_pool_alone_equals_the_mirrored_irradiance():
         ix, iy = np.floor(b.positions[:, 0]).astype(int), np.floor(b.positions[:, 1]).astype(int)
         np.add.at(imgs[r], (iy, ix), b.W)
     assert pool.stats()["seeds_kept"] > 0
-    # analytic: per pixel, mean over the pixel and integral over the light of C(u, y)
+    ref = mirror_caustic_reference(sc, res)
+    _assert_mirror_blocks_agree(imgs, ref)
+
+
+def mirror_caustic_reference(sc, res, with_emitter=False):
+    """The mirror scene's analytic image (E D S L only; with_emitter: plus the light quad the camera sees,
+    E L): per pixel, mean over the pixel and integral over the light of C(u, y)."""
     rng = np.random.default_rng(7)
     cam = camera_record(sc)[0]
     n = 8192                    # (u, y) samples per pixel
@@ -111,8 +119,19 @@ def test_light_pool_alone_equals_the_mirrored_irradiance():
         y = CLIGHT[0] + rng.random((res * n, 1)) * (CLIGHT[1] - CLIGHT[0]) + \
             rng.random((res * n, 1)) * (CLIGHT[3] - CLIGHT[0])
         ref[j] = caustic_target(cam, u, y)[0].reshape(res, n).mean(1) * area
+        if with_emitter:   # the light faces +y, the camera above it sees its emitting side
+            o, d = camera_rays(cam, u)
+            s2 = (CLIGHT[0, 1] - o[1]) / d[:, 1]
+            bc = o[None] + s2[:, None] * d
+            seen = (s2 > 0) & (np.abs(bc[:, 0]) <= 0.25) & (np.abs(bc[:, 2]) <= 0.25)
+            ref[j] += LE * seen.reshape(res, n).mean(1)
     assert ref.max() > 0
-    # z-test per 4x4 region over the repetitions
+    return ref
+
+
+def _assert_mirror_blocks_agree(imgs, ref):
+    """z-test per 4x4 region over the repetitions (imgs: (reps, res, res) luminance), whole image 2 %."""
+    reps, res = imgs.shape[0], imgs.shape[1]
     B = 4
     blk = imgs.reshape(reps, res // B, B, res // B, B).sum(axis=(2, 4))
     rb = ref.reshape(res // B, B, res // B, B).sum(axis=(1, 3))
@@ -121,7 +140,7 @@ def test_light_pool_alone_equals_the_mirrored_irradiance():
     z = (m[lit] - rb[lit]) / np.maximum(se[lit], 1e-3 * rb[lit])
     assert np.all(np.abs(z) < stats.t.isf(1e-4 / lit.sum(), reps - 1)), (z, m, rb)
     assert np.all(m[~lit] <= 0.02 * rb.max() + 3 * se[~lit])
-    print("light pool / analytic:", m.sum() / rb.sum(), "max abs z:", np.abs(z).max(), "lit blocks:", lit.sum())
+    print("mirror seeds / analytic:", m.sum() / rb.sum(), "max abs z:", np.abs(z).max(), "lit blocks:", lit.sum())
     # whole image within 2 %
     assert m.sum() == pytest.approx(rb.sum(), rel=0.02)
 
@@ -201,7 +220,8 @@ def _assert_seed_measure_agrees(imgs, ref):
     return tg, tc
 
 
-@pytest.mark.parametrize("mode", list(SEED_MEASURE) + ["caustics/paper"])
+@pytest.mark.parametrize("mode", list(SEED_MEASURE) + ["caustics/paper", "caustics/balance",
+                                                        "variance+caustics/balance"])
 def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
     """With fixed pools and seeds, the expected deposited energy per pixel (= the seeds' weighted energy,
     which the chains conserve) equals the stratified case's, i.e. the image."""
@@ -213,15 +233,128 @@ def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
         assert st["light_paths"] == 40 * d.set.n_caustics and 0 < st["seeds_kept"] <= st["candidates"]
         if weights == "paper":
             assert d.w_E == d.w_L and d.light_scale > 1
+        elif weights == "balance":
+            eye, light = d.batches[-2], d.batches[-1]
+            assert d.balance and np.all((light.R > 0) & (light.R <= 1)) and np.all(eye.R <= 1)
         else:
             assert 0 < d.w_E < 1 and d.w_E + d.w_L == pytest.approx(1.0)
 
 
-def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch):
-    imgs, d = seed_measure_images(cbox_ds32, "caustics", 40, planted=0.05, monkeypatch=monkeypatch)
-    assert d.w_E + d.w_L == pytest.approx(1.05)
+@pytest.mark.parametrize("weights", ["constant", "balance"])
+def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch, weights):
+    imgs, d = seed_measure_images(cbox_ds32, "caustics", 40, planted=0.05, monkeypatch=monkeypatch,
+                                  weights=weights)
+    if weights == "constant":
+        assert d.w_E + d.w_L == pytest.approx(1.05)
     with pytest.raises(AssertionError, match="caustic t"):
         _assert_seed_measure_agrees(imgs, cbox_ref[1])
+
+
+# ---- caustic_weights="balance": per-path weights from both techniques' densities --------------------
+
+def _balance_driver(ds, defines=None, population=512, **kw):
+    d = PMCERE(ds, PMCSettings(population=population, regeneration="caustics", caustic_weights="balance",
+                               **{**dict(n_uniform=4, n_caustics=8192), **kw}), seed=4, defines=defines)
+    d.estimate_mean_energy()
+    return d
+
+
+def _balance_weights_of_stored_paths(d, n_eye_pp=16):
+    """(light: kernel w_L, (p_E, p_L, w_E, w_L) of the stored paths, their vertices), (eye: the same for the
+    eye seeds in the caustic class): each stored path evaluated from both sides (technique_pdf.h)."""
+    from pyrender_pmc import layout
+    from pyrender_pmc.integrators.pmc.pools import stratified_positions
+    pop = d.population
+    b = d.caustics_pool.draw(0, d)
+    n = min(b.n, pop.P)
+    b.record(np.arange(n), np.arange(n), b.R[:n])
+    pop.sync()
+
+    def verts():
+        v = np.empty(pop.P * d.maxv, layout.PATH_VERTEX)
+        pop.cl.enqueue_copy(pop.queue, v, pop.verts)
+        pop.sync()
+        return v.reshape(pop.P, d.maxv)
+
+    light = (b.R[:n], pop.technique_weights(np.arange(n), *pop.balance), verts()[:n])
+    pos = stratified_positions(d.rng, d.width, d.height, np.full(d.n_pixels, n_eye_pp))
+    ids = d.new_path_ids(pos.shape[0])
+    _, W, _, _, sig = pop.trace_energies(pos, ids, np.ones(pos.shape[0], np.float32), K.POOL_PIXEL, d.split_mask)
+    wk = pop.last_weights
+    sel = np.nonzero(in_caustic_class(sig) & (W > 0))[0][:pop.P]
+    assert sel.size > 0
+    pop.record(pos[sel], ids[sel], np.ones(sel.size, np.float32), K.POOL_PIXEL, d.split_mask, np.arange(sel.size))
+    eye = (wk[sel], pop.technique_weights(np.arange(sel.size), *pop.balance), verts()[:sel.size])
+    return light, eye
+
+
+def _assert_balance_weights_consistent(light, eye):
+    for w_kernel, tw, _ in (light, eye):
+        assert np.all(np.isfinite(tw)) and np.all(tw[:, 2:] >= 0) and np.all(tw[:, 2:] <= 1)
+        np.testing.assert_allclose(tw[:, 2] + tw[:, 3], 1.0, atol=1e-4)   # w_E (eye side) + w_L (light side)
+    np.testing.assert_allclose(light[0], light[1][:, 3], atol=1e-5)   # the light seeds' R is their path's w_L
+    np.testing.assert_allclose(eye[0], eye[1][:, 2], atol=1e-5)       # the eye seeds' factor is their path's w_E
+
+
+def test_balance_weights_sum_to_one_and_match_the_mirror_densities():
+    """Mirror scene (E D S L): both techniques' weights of the same stored path sum to 1, the seeds carry
+    them, and the densities are the analytic ones: p_E = N_pixels We cos_cam |cos_1| / d^2 x 1/pi (raster
+    point uniform in its pixel, cosine BSDF sample at the floor; the mirror is a delta), p_L = pmf/area x
+    1/pi (cosine emission, projected solid angle); the G of the floor-mirror-light edge cancels."""
+    res = 16
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
+    d = _balance_driver(ds, pt_classes=())
+    light, eye = _balance_weights_of_stored_paths(d)
+    _assert_balance_weights_consistent(light, eye)
+    cam = camera_record(sc)[0]
+    area = float(np.linalg.norm(np.cross(CLIGHT[1] - CLIGHT[0], CLIGHT[3] - CLIGHT[0])))
+    for _, tw, v in (light, eye):
+        assert np.all(v[:, 3]["light"] >= 0) and np.all(v[:, 2]["flags"] & 4)   # camera, floor, mirror, light
+        o = v[:, 0]["p"][:, :3]
+        dc = v[:, 1]["p"][:, :3] - o
+        d2 = (dc * dc).sum(1)
+        w = dc / np.sqrt(d2)[:, None]
+        cos_cam = np.abs(w @ np.asarray(cam["forward"][:3], np.float64))
+        cos1 = np.abs(w[:, 1])                       # the floor's normal is +y
+        We = 1.0 / (float(cam["image_plane_area"]) * cos_cam ** 4)
+        pE = res * res * We * cos_cam * cos1 / d2 / math.pi
+        pL = 1.0 / area / math.pi
+        np.testing.assert_allclose(tw[:, 0], pE, rtol=2e-3)
+        np.testing.assert_allclose(tw[:, 1], pL, rtol=2e-3)
+        nE, nL = d.population.balance
+        np.testing.assert_allclose(tw[:, 2], nE * pE / (nE * pE + nL * pL), rtol=2e-3, atol=1e-7)
+
+
+def test_balance_weights_sum_to_one_on_the_cornell_box(cbox_ds32):
+    """The glass sphere's caustics (refraction chains, D D S S L through the NEE branch, longer paths):
+    both sides' weights of every stored path sum to 1; a planted error in the light side's density (its
+    emission pdf loses the 1/cos: -D PMC_TEST_PL_DROP_COSINE) breaks it."""
+    d = _balance_driver(cbox_ds32)
+    light, eye = _balance_weights_of_stored_paths(d, n_eye_pp=32)
+    _assert_balance_weights_consistent(light, eye)
+    assert np.any(light[2]["flags"][:, 2:6] & 16)   # some stored paths refract
+    print("balance w_E: light seeds", light[1][:, 2].mean(), "eye seeds", eye[1][:, 2].mean())
+    bad = _balance_driver(cbox_ds32, defines={"PMC_TEST_PL_DROP_COSINE": 1})
+    with pytest.raises(AssertionError):
+        _assert_balance_weights_consistent(*_balance_weights_of_stored_paths(bad, n_eye_pp=32))
+
+
+def test_seed_measure_of_the_mirror_caustic_with_balance_weights():
+    """Eye seeds (w_E(x)) and light seeds (w_L(x)) of the mirror scene, every seed flushed, against the
+    analytic image."""
+    res = 16
+    sc = mirror_scene(res)
+    ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
+    imgs, d = seed_measure_images(ds, "caustics", 12, weights="balance")
+    assert d.balance and d.stats["caustic_w_E"] is None
+    ref_c = mirror_caustic_reference(sc, res)
+    seen = mirror_caustic_reference(sc, res, with_emitter=True) > ref_c + 1e-9
+    # the pixels that see the light (E L, a split class splatted at 4 stratified positions: noisy edges)
+    # are left out: there the image keeps the reference value
+    L = lum(imgs)
+    L[:, seen] = ref_c[seen]
+    _assert_mirror_blocks_agree(L, ref_c)
 
 
 @pytest.mark.slow
@@ -281,3 +414,94 @@ def test_variance_pool_maps_are_written(tmp_path):
     paths = pool.save_maps(tmp_path / "v")
     assert sorted(p.name for p in paths) == ["v_beta.exr", "v_beta.png", "v_counts.exr", "v_counts.png"]
     np.testing.assert_allclose(pp.read_image(tmp_path / "v_counts.exr")[..., 0], pool.counts)
+
+
+# ---- outputs: the β map, the seed counts and the caustics pool's yield ------------------------------
+
+def test_render_result_carries_the_maps(tmp_path):
+    """stats["maps"]: HxW β (the variance pool's last draw), seeds per pixel (all pools, all iterations),
+    kept light seeds per pixel; the caustics pool's yield; pyrender_pmc.maps.save_maps writes them."""
+    from pyrender_pmc.maps import save_maps
+    res = 16
+    sc = mirror_scene(res)
+    r = pp.render(sc, method="pmc-er-e", resolution=(res, res), seed=1, population=256, mutations=4, S=2,
+                  regeneration="variance+caustics", n_variance=512, n_caustics=4096, pt_classes=(),
+                  caustic_weights="balance")
+    m, st = r.stats["maps"], r.stats
+    assert set(m) == {"beta", "seed_counts", "caustic_seeds"}
+    assert all(np.shape(a) == (res, res) for a in m.values())
+    cs = st["pools"]["caustics"]
+    assert m["seed_counts"].sum() == st["seeds_traced"] == 2 * (res * res + 512) + cs["seeds_kept"]
+    assert m["caustic_seeds"].sum() == cs["seeds_kept"] > 0
+    assert cs["yield"] == pytest.approx(cs["seeds_kept"] / cs["light_paths"])
+    assert np.all(m["beta"] >= 0) and m["beta"].max() > 0
+    # the eye positions: N_uniform + N_variance(i,j) per pixel per iteration
+    assert np.all(m["seed_counts"] - m["caustic_seeds"] >= 2)
+    paths = save_maps(m, tmp_path / "img")
+    assert sorted(p.name for p in paths) == sorted(f"img_{n}.{e}" for n in ("beta", "seeds", "caustic_seeds")
+                                                   for e in ("exr", "png"))
+    np.testing.assert_allclose(pp.read_image(tmp_path / "img_seeds.exr")[..., 0], m["seed_counts"])
+    np.testing.assert_allclose(pp.read_image(tmp_path / "img_beta.exr")[..., 0], m["beta"], rtol=1e-6)
+    # stratified pool: seed counts, no β
+    r2 = pp.render(sc, method="pmc-er-e", resolution=(res, res), seed=1, population=256, mutations=4, S=1,
+                   pt_classes=())
+    assert set(r2.stats["maps"]) == {"seed_counts"} and np.all(r2.stats["maps"]["seed_counts"] == 1)
+
+
+def test_cli_save_maps(tmp_path, cbox_path):
+    import subprocess
+    import sys
+    out = tmp_path / "cb"
+    cmd = [sys.executable, "-m", "pyrender_pmc.cli", "render", str(cbox_path), "-o", str(out), "-q",
+           "--method", "pmc-er-e", "--resolution", "8x8", "--S", "1", "--population", "128", "--mutations", "2",
+           "--regeneration", "variance", "--n-variance", "64"]
+    p = subprocess.run(cmd + ["--save-maps"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    for n in ("cb.exr", "cb.png", "cb_beta.exr", "cb_beta.png", "cb_seeds.exr", "cb_seeds.png"):
+        assert (tmp_path / n).is_file(), n
+    seeds = pp.read_image(tmp_path / "cb_seeds.exr")[..., 0]
+    assert seeds.shape == (8, 8) and seeds.sum() == 64 + 64 and seeds.min() >= 1
+    p = subprocess.run([sys.executable, "-m", "pyrender_pmc.cli", "render", str(cbox_path), "-o",
+                        str(tmp_path / "pt"), "-q", "--spp", "1", "--resolution", "8x8", "--save-maps"],
+                       capture_output=True, text=True)
+    assert p.returncode != 0 and "--save-maps" in p.stderr
+
+
+# ---- the dragon: variance+caustics against the stored path-traced reference --------------------------
+
+DRAGON_RES = (40, 30)
+DRAGON_CROP = (19, 27, 18, 30)   # benchmark.caustic_crop [144, 150, 240, 220] at 320x240, /8 (rows, cols)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("weights", ["constant", "balance"])
+def test_dragon_variance_caustics_agrees_with_the_stored_reference(weights):
+    """scenes/dragon at 40x30 (benchmarks/references/dragon_160.npz, 9872 spp at 160x120, box-filtered 4x4),
+    10 seeds of regeneration="variance+caustics": whole-image and caustic-crop t (|t| < t_{1e-4, 9}), with
+    their power checked on the same images (a 15 % global or 20 % crop error is rejected). The block χ² of
+    tests/test_pmc.py is not used: it rejects even the path tracer against its own reference here (χ² ≈ 990
+    over 70 blocks, 10 seeds x 128 spp): glass seen through glass and the caustic make every block's
+    per-seed distribution heavy-tailed (rare bright paths), so its t over 10 seeds is not t-distributed."""
+    from pyrender_pmc import metrics
+    from pyrender_pmc.testing.agreement import block_statistic, scaled_reference, thresholds
+    import pathlib
+    root = pathlib.Path(__file__).resolve().parents[1]
+    ref = metrics.load_reference(root / "benchmarks" / "references" / "dragon_160.npz")
+    W, H = DRAGON_RES
+    f = ref.image.shape[0] // H
+    R = np.asarray(ref.image, np.float64).reshape(H, f, W, f, 3).mean(axis=(1, 3))
+    sc = pp.load_scene(root / "scenes" / "dragon" / "dragon.json")
+    imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=DRAGON_RES, seed=s, population=256, mutations=8,
+                               S=12, regeneration="variance+caustics", n_variance=300, n_caustics=2048,
+                               caustic_weights=weights).image for s in range(300, 310)])
+    _, _, tw, tc = block_statistic(imgs, R, 4, DRAGON_CROP)
+    t_max = thresholds(len(imgs))[1]
+    print(f"dragon {weights}: t whole {tw:.2f}, t crop {tc:.2f} (|t| < {t_max:.2f})")
+    assert abs(tw) < t_max and abs(tc) < t_max, (tw, tc)
+    # the stated sensitivity, on the same images: a 15 % global or a 20 % caustic-crop error is rejected
+    # (measured: 10 seeds' whole-image mean is ~1.4 % uncertain, but it came out -5 % (t -3.7, seeds 300-309)
+    # and +2.7 % (seeds 310-319): heavy tails, so this test sees gross errors only)
+    tw_f = [block_statistic(imgs, R * fac)[2] for fac in (0.85, 1.15)]
+    tc_f = [block_statistic(imgs, scaled_reference(R, fac, DRAGON_CROP), 4, DRAGON_CROP)[3] for fac in (0.8, 1.2)]
+    print("power: t whole at 0.85 / 1.15", np.round(tw_f, 2), "t crop at 0.8 / 1.2", np.round(tc_f, 2))
+    assert min(abs(t) for t in tw_f) > t_max and min(abs(t) for t in tc_f) > t_max
