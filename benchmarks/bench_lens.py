@@ -21,7 +21,8 @@ from pyrender_pmc.scene.device import DeviceScene
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = {"cornell-box": (REPO / "scenes/cornell-box/cornell-box.json", (128, 128)),
-          "dragon": (REPO / "scenes/dragon/dragon.json", (160, 120))}
+          "dragon": (REPO / "scenes/dragon/dragon.json", (160, 120)),
+          "room": (REPO / "scenes/room/room.pbrt", (160, 90))}
 
 
 def run(ds, lens, seconds, radii=None):

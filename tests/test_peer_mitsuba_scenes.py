@@ -25,7 +25,9 @@ Sizes (2 shared cores; the file runs in about 1.5 min on llvm_ad_rgb, 2.2 min on
 
 Power (``test_smallest_bias_detected``: the smallest light scale f, f and 1/f, rejected at p < 1e-6 by
 the block chi^2), measured on the small budget (scalar_rgb, 2026-12-16): pbrt box 1.5 % (1 %: p = 2e-4),
-dragon 1 % (p = 5e-12; 0.5 %: p = 4e-5); the full budget has twice the samples. Region tests are weaker:
+dragon 1.5 % (p = 3e-14; 1 %: p = 1e-5 — measured in a clean CI clone, 2026-12-16 17:58, with the
+dragon's current 2 x 2 light; an earlier 1 % claim did not hold there); the full budget has twice the
+samples (not measured here: no libLLVM 19 on this machine), its claims are the small budget's. Region tests are weaker:
 standard errors of the means ~4 % (pbrt caustic, dragon glass) to ~5 % (under the head) at the small
 budget, so a region bias alone would need ~15-20 % to fail them. The dragon's per-seed block means are averages of
 16 x 2048 samples; null splits (Mitsuba vs Mitsuba and ours vs ours, 300 random 16/16 splits of 32
@@ -61,7 +63,7 @@ CONFIG = {
     "dragon": (DRAGON, (32, 24), 4, 24, {"full": 2048, "small": 1024}, True),
 }
 # smallest light scale (and inverse) rejected at p < 1e-6 by the block chi^2, per scene and budget
-DETECTED = {"cbox-specular": {"full": 1.015, "small": 1.015}, "dragon": {"full": 1.01, "small": 1.01}}
+DETECTED = {"cbox-specular": {"full": 1.015, "small": 1.015}, "dragon": {"full": 1.015, "small": 1.015}}
 
 
 def chi2_blocks(ours, ref, block):

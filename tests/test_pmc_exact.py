@@ -139,14 +139,15 @@ def test_every_seed_is_run_or_paid(cbox):
 
 
 def test_time_budget_shorter_than_an_iteration(cbox):
-    """A budget that ends inside the first iteration (n_uniform = 16 at 48²: 36k seeds) stops about on
-    time: the unreached seeds are paid, the started ones drained, and every seed is accounted for."""
+    """A budget that ends inside the first iteration (n_uniform = 64 at 48²: 147k seeds, ~1400 inner steps
+    of 256 members) stops about on time: the unreached seeds are paid, the started ones drained, and every
+    seed is accounted for."""
     r = pp.render(cbox, method="pmc-er-e", resolution=(48, 48), seed=3, population=256, mutations=4,
-                  n_uniform=16, time=3.0)
+                  n_uniform=64, time=2.0)
     st = r.stats
-    assert st["deadline_flush"] and st["seeds_flushed"] > 0
+    assert st.get("deadline_flush") and st["seeds_flushed"] > 0, {k: st[k] for k in ("steps", "seeds_started")}
     assert st["seeds_started"] + st["seeds_flushed"] == st["seeds_traced"]
-    assert st["seconds"]["render"] < 3.0 + 6.0, st["seconds"]
+    assert st["seconds"]["render"] < 2.0 + 6.0, st["seconds"]
 
 
 def test_time_budget_is_filled(cbox):

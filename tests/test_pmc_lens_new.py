@@ -837,3 +837,12 @@ def test_slab_target_geometry_matches_finite_differences():
     ct = w1[:, 1]
     T = (1 - _fresnel(ct, SLAB_IOR)) * (1 - _fresnel(np.sqrt(1 - (1 - ct ** 2) / SLAB_IOR ** 2), 1 / SLAB_IOR))
     np.testing.assert_allclose(c, 0.5 / np.pi * ct * T * LE * g_fd, rtol=1e-5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lens", ["veach", "new"])
+def test_dragon_agrees_with_new_and_veach_lens(lens):
+    """E and +Lens on scenes/dragon (40x30, 10 seeds) against the stored path-traced reference: whole image
+    and caustic crop (sensitivity: a 15 % global or 20 % crop error; see tests/test_regeneration.py)."""
+    from test_regeneration import dragon_agreement
+    dragon_agreement(lens=lens)

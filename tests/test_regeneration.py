@@ -482,6 +482,13 @@ def test_dragon_variance_caustics_agrees_with_the_stored_reference(weights):
     tests/test_pmc.py is not used: it rejects even the path tracer against its own reference here (χ² ≈ 990
     over 70 blocks, 10 seeds x 128 spp): glass seen through glass and the caustic make every block's
     per-seed distribution heavy-tailed (rare bright paths), so its t over 10 seeds is not t-distributed."""
+    dragon_agreement(regeneration="variance+caustics", n_variance=300, n_caustics=2048, caustic_weights=weights)
+
+
+def dragon_agreement(**opts):
+    """10 seeds of pmc-er-e with ``opts`` on scenes/dragon at 40x30 against the stored reference: asserts the
+    whole-image and caustic-crop t within t_{1e-4, 9} and that the same images reject a 15 % global or a
+    20 % crop error (the test's power; see the docstring above for why no block χ² is used)."""
     from pyrender_pmc import metrics
     from pyrender_pmc.testing.agreement import block_statistic, scaled_reference, thresholds
     import pathlib
@@ -492,11 +499,10 @@ def test_dragon_variance_caustics_agrees_with_the_stored_reference(weights):
     R = np.asarray(ref.image, np.float64).reshape(H, f, W, f, 3).mean(axis=(1, 3))
     sc = pp.load_scene(root / "scenes" / "dragon" / "dragon.json")
     imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=DRAGON_RES, seed=s, population=256, mutations=8,
-                               S=12, regeneration="variance+caustics", n_variance=300, n_caustics=2048,
-                               caustic_weights=weights).image for s in range(300, 310)])
+                               S=12, **opts).image for s in range(300, 310)])
     _, _, tw, tc = block_statistic(imgs, R, 4, DRAGON_CROP)
     t_max = thresholds(len(imgs))[1]
-    print(f"dragon {weights}: t whole {tw:.2f}, t crop {tc:.2f} (|t| < {t_max:.2f})")
+    print(f"dragon {opts}: t whole {tw:.2f}, t crop {tc:.2f} (|t| < {t_max:.2f})")
     assert abs(tw) < t_max and abs(tc) < t_max, (tw, tc)
     # the stated sensitivity, on the same images: a 15 % global or a 20 % caustic-crop error is rejected
     # (measured: 10 seeds' whole-image mean is ~1.4 % uncertain, but it came out -5 % (t -3.7, seeds 300-309)
