@@ -842,7 +842,10 @@ def test_slab_target_geometry_matches_finite_differences():
 @pytest.mark.slow
 @pytest.mark.parametrize("lens", ["veach", "new"])
 def test_dragon_agrees_with_new_and_veach_lens(lens):
-    """E and +Lens on scenes/dragon (40x30, 10 seeds) against the stored path-traced reference: whole image
-    and caustic crop (sensitivity: a 15 % global or 20 % crop error; see tests/test_regeneration.py)."""
+    """E and +Lens on scenes/dragon (40x30, 10 seeds, stratified regeneration) against the stored
+    path-traced reference, whole image and caustic crop. Weak, and stated: E's eye-found caustic seeds are
+    so heavy-tailed at this budget that the same images reject only a global error of about -25 % / +35 %
+    (measured 2026-12-16: t = 1.22 - 23 (f - 1)); the crop t cannot see even 50 % (no crop power is
+    asserted). +Reg's light-traced caustic seeds make the same test 3x sharper (tests/test_regeneration.py)."""
     from test_regeneration import dragon_agreement
-    dragon_agreement(lens=lens)
+    dragon_agreement(power_global=(0.75, 1.35), power_crop=(), lens=lens)

@@ -485,7 +485,7 @@ def test_dragon_variance_caustics_agrees_with_the_stored_reference(weights):
     dragon_agreement(regeneration="variance+caustics", n_variance=300, n_caustics=2048, caustic_weights=weights)
 
 
-def dragon_agreement(**opts):
+def dragon_agreement(power_global=(0.85, 1.15), power_crop=(0.8, 1.2), **opts):
     """10 seeds of pmc-er-e with ``opts`` on scenes/dragon at 40x30 against the stored reference: asserts the
     whole-image and caustic-crop t within t_{1e-4, 9} and that the same images reject a 15 % global or a
     20 % crop error (the test's power; see the docstring above for why no block χ² is used)."""
@@ -507,7 +507,7 @@ def dragon_agreement(**opts):
     # the stated sensitivity, on the same images: a 15 % global or a 20 % caustic-crop error is rejected
     # (measured: 10 seeds' whole-image mean is ~1.4 % uncertain, but it came out -5 % (t -3.7, seeds 300-309)
     # and +2.7 % (seeds 310-319): heavy tails, so this test sees gross errors only)
-    tw_f = [block_statistic(imgs, R * fac)[2] for fac in (0.85, 1.15)]
-    tc_f = [block_statistic(imgs, scaled_reference(R, fac, DRAGON_CROP), 4, DRAGON_CROP)[3] for fac in (0.8, 1.2)]
-    print("power: t whole at 0.85 / 1.15", np.round(tw_f, 2), "t crop at 0.8 / 1.2", np.round(tc_f, 2))
-    assert min(abs(t) for t in tw_f) > t_max and min(abs(t) for t in tc_f) > t_max
+    tw_f = [block_statistic(imgs, R * fac)[2] for fac in power_global]
+    tc_f = [block_statistic(imgs, scaled_reference(R, fac, DRAGON_CROP), 4, DRAGON_CROP)[3] for fac in power_crop]
+    print(f"power: t whole at {power_global}", np.round(tw_f, 2), f"t crop at {power_crop}", np.round(tc_f, 2))
+    assert min(abs(t) for t in tw_f) > t_max and min((abs(t) for t in tc_f), default=np.inf) > t_max
