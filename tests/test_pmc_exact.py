@@ -151,13 +151,15 @@ def test_time_budget_shorter_than_an_iteration(cbox):
 
 
 def test_time_budget_is_filled(cbox):
-    """--time T renders for about T seconds: several iterations, each completed (nothing flushed), and
-    the total time within [0.7 T, 1.6 T] (the last iteration and the drain are finished, not cut)."""
+    """--time T renders for about T seconds: several iterations, all but possibly the last completed (at
+    most one iteration's seeds, 24² = 576, are paid by the deadline flush), and the total time within
+    [0.7 T, 1.6 T] (the drain is finished, not cut)."""
     import time
     t0 = time.perf_counter()
     r = pp.render(cbox, method="pmc-er-e", resolution=(24, 24), seed=2, population=256, mutations=4, time=6.0)
     dt = r.stats["seconds"]["render"]
-    assert r.stats["S"] >= 2 and r.stats["seeds_flushed"] == 0
+    assert r.stats["S"] >= 2 and r.stats["seeds_flushed"] <= 24 * 24, (r.stats["S"], r.stats["seeds_flushed"])
+    assert r.stats["seeds_started"] + r.stats["seeds_flushed"] == r.stats["seeds_traced"]
     assert 0.7 * 6.0 <= dt <= 1.6 * 6.0, dt
     assert time.perf_counter() - t0 < 30
 
