@@ -150,9 +150,7 @@ def _render_pmc(scene, time_budget, resolution, device, seed, max_segments, rr_s
     from .integrators.pmc import PMCERE, PMCSettings
     settings = PMCSettings.from_options(options)
     if time_budget is not None:
-        time_budget = float(time_budget)
-        if not (time_budget > 0) or time_budget == float("inf"):
-            raise PyrenderPMCError(f"time must be a positive finite number of seconds, got {time_budget}")
+        time_budget = float(time_budget)  # checked by options.validate in render()
     t_setup = _time.perf_counter()
     ctx = get_context(device)
     ds = DeviceScene(scene, ctx, resolution=resolution, max_segments=max_segments, rr_start=rr_start)

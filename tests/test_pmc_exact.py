@@ -228,8 +228,7 @@ def test_bad_pmc_options_are_refused(cbox, opts, match):
 
 # ---- deposits of chains started from exact samples equal the target ----------------------------------
 def _deposit_image(ctx, defines=None, P=30_000):
-    from test_pmc_lens import (LIGHT, VTX_DIFFUSE, VTX_EMITTER, exact_samples, floor_scene,
-                               set_camera_vertex, set_vertex)
+    from test_pmc_lens import exact_samples, floor_paths, floor_scene
     from pyrender_pmc.scene.device import camera_record
     res = 32
     sc = floor_scene(res)
@@ -237,10 +236,7 @@ def _deposit_image(ctx, defines=None, P=30_000):
     cam = camera_record(sc)[0]
     rng = np.random.default_rng(23)
     u, y, x1 = exact_samples(cam, P, rng, res)
-    v = np.zeros((P, 3), layout.PATH_VERTEX)
-    set_camera_vertex(v, cam, u)
-    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
-    set_vertex(v, 2, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=2, light=0)
+    v = floor_paths(sc, cam, u, y, x1)
     Kmut, launches = 10, 2
     p = PMCERE(ds, PMCSettings(population=P, mutations=Kmut, radii=(2.0, 6.0), adapt_alpha="off"), seed=13,
                defines=defines)
@@ -313,7 +309,7 @@ def test_chain_deposits_equal_the_target(ctx):
 def _seed_cells(ctx, defines=None, n=200_000, res=16):
     """E[W φ(kept path)] over seeds at uniform raster points vs (1/A_img) ∫∫ C φ by Monte Carlo on the
     analytic target, for φ = (4x4 image blocks) x (light point near / far from the floor point): per-cell z."""
-    from test_pmc_lens import LIGHT, exact_samples, floor_scene, target  # noqa: F401
+    from test_pmc_lens import LIGHT, floor_scene, target
     from pyrender_pmc.scene.device import camera_record
     sc = floor_scene(res)
     ds = DeviceScene(sc, ctx)

@@ -261,6 +261,15 @@ def run_chains(ctx, ds, v, u, settings, seed, defines=None, launches=4):
     return np.stack([h["pixel_x"], h["pixel_y"]], -1), p
 
 
+def floor_paths(sc, cam, u, y, x1):
+    """stored paths camera -> floor point x1 -> light point y (P, 3) of the floor scene, raster points u"""
+    v = np.zeros((len(u), 3), layout.PATH_VERTEX)
+    set_camera_vertex(v, cam, u)
+    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+    set_vertex(v, 2, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=2, light=0)
+    return v
+
+
 def run_invariance_chains(ctx, defines=None):
     """final pixel positions of 100k chains started at exact samples, after 100 lens mutations each"""
     res = 32
@@ -270,11 +279,7 @@ def run_invariance_chains(ctx, defines=None):
     rng = np.random.default_rng(17)
     P = 100_000
     u, y, x1 = exact_samples(cam, P, rng, res)
-    # the stored paths: camera, floor, light
-    v = np.zeros((P, 3), layout.PATH_VERTEX)
-    set_camera_vertex(v, cam, u)
-    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
-    set_vertex(v, 2, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=2, light=0)
+    v = floor_paths(sc, cam, u, y, x1)
     final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0),
                                                     adapt_alpha="off"), seed=9, defines=defines)
     acc = p.stats["mutations_accepted"] / p.stats["mutations_tried"]
@@ -361,18 +366,22 @@ def caustic_target(cam, u, y):
     return np.where(ok, c, 0.0), x1, m
 
 
-def caustic_exact_samples(cam, n, rng, res):
+def caustic_exact_samples(cam, n, rng, res, target=None):
+    """rejection sampling of (u, y) with density ∝ target (default caustic_target) on image x light;
+    returns u, y, x1, mirror point"""
+    target = caustic_target if target is None else target
+
     def draw(k):
         u = rng.uniform(0, res, (k, 2))
         y = CLIGHT[0] + rng.uniform(0, 1, (k, 1)) * (CLIGHT[1] - CLIGHT[0]) + rng.uniform(0, 1, (k, 1)) * (CLIGHT[3] - CLIGHT[0])
         return u, y
     u0, y0 = draw(400000)
-    cmax = 1.2 * caustic_target(cam, u0, y0)[0].max()
+    cmax = 1.2 * target(cam, u0, y0)[0].max()
     out = [[], [], [], []]
     got = 0
     while got < n:
         u, y = draw(400000)
-        c, x1, m = caustic_target(cam, u, y)
+        c, x1, m = target(cam, u, y)
         assert c.max() < cmax
         acc = rng.uniform(0, cmax, c.size) < c
         for lst, arr in zip(out, (u, y, x1, m)):

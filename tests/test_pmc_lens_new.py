@@ -31,7 +31,7 @@ from pyrender_pmc.program import get_program
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
 from test_pmc_lens import (CLIGHT, DEFINES, LE, LIGHT, VTX_REFRACT, camera_rays, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_SPECULAR, _buf, _final_chi2, _path_buf,
-                           _reverse_probe, caustic_exact_samples, exact_samples, floor_scene, mirror_scene,
+                           _reverse_probe, caustic_exact_samples, exact_samples, floor_paths, floor_scene, mirror_scene,
                            ds_maxv, run_chains, seed_paths, set_camera_vertex, set_vertex)
 
 VTX_INSIDE = 32
@@ -174,10 +174,7 @@ def run_floor_chains(ctx, defines=None, P=100_000):
     cam = camera_record(sc)[0]
     rng = np.random.default_rng(41)
     u, y, x1 = exact_samples(cam, P, rng, res)
-    v = np.zeros((P, 3), layout.PATH_VERTEX)
-    set_camera_vertex(v, cam, u)
-    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
-    set_vertex(v, 2, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=2, light=0)
+    v = floor_paths(sc, cam, u, y, x1)
     final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), lens="new",
                                                     adapt_alpha="off"), seed=43, defines=defines)
     u2, _, _ = exact_samples(cam, 4 * P, rng, res)
@@ -240,23 +237,7 @@ def tilted_target(cam, u, y):
 
 
 def tilted_exact_samples(cam, n, rng, res):
-    def draw(k):
-        u = rng.uniform(0, res, (k, 2))
-        y = CLIGHT[0] + rng.uniform(0, 1, (k, 1)) * (CLIGHT[1] - CLIGHT[0]) + rng.uniform(0, 1, (k, 1)) * (CLIGHT[3] - CLIGHT[0])
-        return u, y
-    u0, y0 = draw(400000)
-    cmax = 1.2 * tilted_target(cam, u0, y0)[0].max()
-    out = [[], [], [], []]
-    got = 0
-    while got < n:
-        u, y = draw(400000)
-        c, x1, m = tilted_target(cam, u, y)
-        assert c.max() < cmax
-        acc = rng.uniform(0, cmax, c.size) < c
-        for lst, arr in zip(out, (u, y, x1, m)):
-            lst.append(arr[acc])
-        got += int(acc.sum())
-    return [np.concatenate(a)[:n] for a in out]
+    return caustic_exact_samples(cam, n, rng, res, target=tilted_target)
 
 
 def run_mirror_chains(ctx, defines=None, P=100_000, tilted=True, launches=4):

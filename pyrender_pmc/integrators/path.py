@@ -60,8 +60,8 @@ class PathTracer:
         self.seconds += dt
         return dt
 
-    def read_moments(self):
-        """(sum HxWx3, sum of squares HxWx3, non-finite sample count, rays) of this film's samples, float64."""
+    def _fetch(self):
+        """the film as stored: (sum (n, 4), sum of squares (n, 4)) float32 and per-pixel ray counts (n,)"""
         import pyopencl as cl
         n = self.n_pixels
         s = np.empty((n, 4), np.float32)
@@ -70,20 +70,18 @@ class PathTracer:
         cl.enqueue_copy(self.ctx.queue, s, self.film_sum)
         cl.enqueue_copy(self.ctx.queue, s2, self.film_sum2)
         cl.enqueue_copy(self.ctx.queue, rc, self.ray_count)
+        return s, s2, rc
+
+    def read_moments(self):
+        """(sum HxWx3, sum of squares HxWx3, non-finite sample count, rays) of this film's samples, float64."""
+        s, s2, rc = self._fetch()
         shape = (self.ds.height, self.ds.width, 3)
         return (s[:, :3].astype(np.float64).reshape(shape), s2[:, :3].astype(np.float64).reshape(shape),
                 int(s[:, 3].sum()), int(rc.astype(np.uint64).sum()))
 
     def read(self):
         """(mean image HxWx3, variance of the mean HxWx3, non-finite sample count, rays traced)."""
-        import pyopencl as cl
-        n = self.n_pixels
-        s = np.empty((n, 4), np.float32)
-        s2 = np.empty((n, 4), np.float32)
-        rc = np.empty(n, np.uint32)
-        cl.enqueue_copy(self.ctx.queue, s, self.film_sum)
-        cl.enqueue_copy(self.ctx.queue, s2, self.film_sum2)
-        cl.enqueue_copy(self.ctx.queue, rc, self.ray_count)
+        s, s2, rc = self._fetch()
         N = max(self.samples_per_pixel, 1)
         mean = s[:, :3] / N
         m2 = s2[:, :3] / N
