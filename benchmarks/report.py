@@ -30,7 +30,7 @@ sys.path.insert(0, str(REPO))
 
 import pyrender_pmc as pp  # noqa: E402
 
-METHOD_ORDER = ("PT", "E", "+Lens", "+Reg", "+Lens+Reg")
+METHOD_ORDER = ("PT", "E", "+Lens", "+Reg", "+Lens+Reg", "Best")
 
 
 def _plt():

@@ -85,6 +85,7 @@ sys.path.insert(0, str(REPO))
 import pyrender_pmc as pp  # noqa: E402
 from pyrender_pmc import metrics  # noqa: E402
 from pyrender_pmc.errors import PyrenderPMCError  # noqa: E402
+from pyrender_pmc.integrators.pmc.presets import PRESETS  # noqa: E402
 
 # ------------------------------------------------------------------------------------------ settings
 
@@ -94,8 +95,29 @@ SCENES = {
     "room": "scenes/room/room.pbrt",
 }
 
-METHODS = ("PT", "E", "+Lens", "+Reg", "+Lens+Reg")
-SLUG = {"PT": "pt", "E": "e", "+Lens": "e_lens", "+Reg": "e_reg", "+Lens+Reg": "e_lens_reg"}
+METHODS = ("PT", "E", "+Lens", "+Reg", "+Lens+Reg", "Best")
+SLUG = {"PT": "pt", "E": "e", "+Lens": "e_lens", "+Reg": "e_reg", "+Lens+Reg": "e_lens_reg", "Best": "best"}
+# Variants of a method: "METHOD/V1/V2..." adds each suffix's options (issue 9's benchmark of the weight
+# options: "+Reg/balance", "+Reg/paper", "+Reg/count", "+Reg/balance/count"), and "Best" is
+# preset="best" (pyrender_pmc/integrators/pmc/presets.py: the most efficient unbiased configuration found
+# by benchmarks/search_preset.py, beyond the paper; in the default --methods). The variants are not.
+VARIANT_OPTIONS = {"constant": dict(caustic_weights="constant"), "balance": dict(caustic_weights="balance"),
+                   "paper": dict(caustic_weights="paper"), "quantum": dict(r_mode="quantum"),
+                   "count": dict(r_mode="count")}
+EXTRA_METHODS = ("+Reg/balance", "+Reg/paper", "+Reg/count", "+Reg/balance/count", "+Reg/paper/count")
+
+
+def method_slug(method: str) -> str:
+    base, *variants = method.split("/")
+    return "_".join([SLUG[base]] + variants)
+
+
+def _method_choice(name: str) -> str:
+    base, *variants = name.split("/")
+    if base not in SLUG or any(v not in VARIANT_OPTIONS for v in variants) or (variants and base in ("PT", "Best")):
+        raise argparse.ArgumentTypeError(f"unknown method {name!r}: one of {', '.join(METHODS)}, "
+                                         f"optionally with /VARIANT suffixes ({', '.join(VARIANT_OPTIONS)})")
+    return name
 
 # The paper's settings (§4): population 5000, K = 20 mutations, 40 % eliminated, radii 5/10/50 px, 16 spp for
 # Ẽ (and R_G2C). (S, T), N_variance, N_caustics per scene (Table 1): Box (1, 1225, 199200, 108000), Dragon
@@ -121,7 +143,7 @@ SCALED = {
                         variance_fraction=0.5),
     "dragon": dict(resolution=(160, 120), quick_resolution=(32, 24), S=1, n_uniform=16, seconds=8.0,
                    variance_fraction=0.5),
-    "room": dict(resolution=(320, 180), quick_resolution=(32, 18), S=8, n_uniform=2, seconds=30.0,
+    "room": dict(resolution=(160, 90), quick_resolution=(32, 18), S=8, n_uniform=2, seconds=30.0,
                  variance_fraction=0.5),
 }
 
@@ -201,16 +223,22 @@ def scene_settings(scene_name: str, quick: bool, scale: float, overrides: dict) 
 
 def method_options(method: str, st: dict) -> dict:
     """pmc options of a method (empty for PT), without the mode's S / time."""
-    if method == "PT":
+    base, *variants = method.split("/")
+    if base == "PT":
         return {}
+    if base == "Best":
+        # the table's common settings (population, K, q, radii, pre-pass), then the preset's own options
+        return {**{k: v for k, v in st["pmc"].items() if k not in PRESETS["best"]}, "preset": "best"}
     o = dict(st["pmc"])
     o["radii"] = tuple(o["radii"])
-    if "Lens" in method:
+    if "Lens" in base:
         o["lens"] = "new"
-    if "Reg" in method:
+    if "Reg" in base:
         o["regeneration"] = "variance+caustics"
         o["n_variance"] = st["n_variance"]
         o["n_caustics"] = st["n_caustics"]
+    for v in variants:
+        o.update(VARIANT_OPTIONS[v])
     return o
 
 
@@ -227,11 +255,15 @@ def render_kwargs(method: str, mode: str, st: dict, seed: int, fraction: float =
         kw["spp"] = max(1, int(round(st["pt_spp_equal_work"] * fraction)))
     else:
         kw["S"] = st["S"]
+        nu = kw.get("n_uniform", PRESETS["best"].get("n_uniform", st["n_uniform"]))
+        if nu != st["n_uniform"]:
+            # "Best" (its own n_uniform): as many pool positions as the other methods, S x n_uniform
+            kw["S"] = max(1, int(round(st["S"] * st["n_uniform"] / nu)))
         if fraction != 1.0:
-            if st["S"] > 1:
-                kw["S"] = max(1, int(round(st["S"] * fraction)))
+            if kw["S"] > 1:
+                kw["S"] = max(1, int(round(kw["S"] * fraction)))
             else:
-                kw["n_uniform"] = max(1, int(round(st["n_uniform"] * fraction)))
+                kw["n_uniform"] = max(1, int(round(nu * fraction)))
                 for k in ("n_variance", "n_caustics"):
                     if k in kw:
                         kw[k] = max(1, int(round(kw[k] * fraction)))
@@ -524,7 +556,7 @@ def run_one(scene, scene_name, scene_file, method, mode, kw, seed, out, args, re
     wall = time.perf_counter() - t0
     stats = r.stats
     secs = float(stats["seconds"]["render"])
-    stem = f"{SLUG[method]}_s{seed}{tag}"
+    stem = f"{method_slug(method)}_s{seed}{tag}"
     img_stem = out / "images" / mode / scene_name / stem
     save_image(img_stem, r.image, exposure)
     maps = extract_maps(stats)
@@ -660,7 +692,8 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
-    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), type=_method_choice,
+                    help=f"default: {' '.join(METHODS)}; also: {' '.join(EXTRA_METHODS)} (any METHOD/VARIANT...)")
     ap.add_argument("--mode", default="equal-work", choices=("equal-work", "equal-time", "both"))
     ap.add_argument("--seeds", type=int, default=None, help="number of seeds (default 3; --quick 2)")
     ap.add_argument("--first-seed", type=int, default=0)

@@ -83,8 +83,10 @@ def test_agreement_statistic_has_power(agreement_runs):
 
 
 @pytest.mark.parametrize("opts", [dict(perturbations=("lens",)), dict(perturbations=("caustic",)),
-                                  dict(n_uniform=2, S=6), dict(pt_classes=()), dict(elimination="acceptance")],
-                         ids=["lens-only", "caustic-only", "n_uniform-2", "all-paths", "acceptance-rule"])
+                                  dict(n_uniform=2, S=6), dict(pt_classes=()), dict(elimination="acceptance"),
+                                  dict(preset="best", S=3)],
+                         ids=["lens-only", "caustic-only", "n_uniform-2", "all-paths", "acceptance-rule",
+                              "preset-best"])
 def test_cornell_box_agrees_with_variants(cbox, opts):
     """8 seeds x S = 12: detects a ~6 % global bias (per-run spread 2.8 %, t threshold 6.1 at 7 dof)."""
     _assert_agrees(*_agreement_images(cbox, **opts))

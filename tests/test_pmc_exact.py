@@ -213,13 +213,42 @@ def test_cli_exposes_every_setting():
         assert f"--{f.name.replace('_', '-')}" in help_text, f.name
 
 
+def test_presets_supply_options_and_explicit_options_win():
+    """preset="best" sets exactly its listed options (presets.py), the rest stay the defaults, an explicit
+    option wins over the preset, and the CLI's --preset reaches the same settings."""
+    from dataclasses import fields
+    from pyrender_pmc.cli import build_parser
+    from pyrender_pmc.integrators.pmc.presets import PRESETS
+    from pyrender_pmc.integrators.pmc.settings import PMCSettings, cli_options
+    best = PRESETS["best"]
+    assert best, "the best preset is empty"
+    s = PMCSettings.from_options({"preset": "best"})
+    d = PMCSettings()
+    for f in fields(PMCSettings):
+        want = best.get(f.name, getattr(d, f.name))
+        got = getattr(s, f.name)
+        if f.name == "preset":
+            assert got == "best"
+        else:
+            assert (tuple(got) if isinstance(got, (list, tuple)) else got) == \
+                (tuple(want) if isinstance(want, (list, tuple)) else want), f.name
+    k, v = next(iter(best.items()))
+    other = {"n_uniform": best.get("n_uniform", 1) + 1} if k != "n_uniform" else {"population": 77}
+    s2 = PMCSettings.from_options({"preset": "best", **other})
+    (name, val), = other.items()
+    assert getattr(s2, name) == val and getattr(s2, k) == getattr(s, k)
+    a = build_parser().parse_args(["render", "--method", "pmc-er-e", "--preset", "best", "-o", "x.exr"])
+    assert PMCSettings.from_options(cli_options(a)) == s
+
+
 @pytest.mark.parametrize("opts,match", [
     (dict(n_uniform=0), "n_uniform"), (dict(n_uniform=-1), "n_uniform"), (dict(S=0), "S"), (dict(S=-1), "S"),
     (dict(T=-1), "T"), (dict(radii=()), "radii"), (dict(radii=(float("nan"),)), "radii"),
     (dict(population=2.5), "population"), (dict(eliminate=1.5), "eliminate"), (dict(mutations=0), "mutations"),
     (dict(elimination="x"), "elimination"), (dict(max_continue=1.0), "max_continue"),
     (dict(pt_classes=("emitter", "direct", "diffuse", "caustic", "glass")), "pt_classes"),
-    (dict(regeneration="variance"), "n_variance"), (dict(spp_estimate=0), "spp_estimate")])
+    (dict(regeneration="variance"), "n_variance"), (dict(spp_estimate=0), "spp_estimate"),
+    (dict(preset="fastest"), "preset")])
 def test_bad_pmc_options_are_refused(cbox, opts, match):
     from pyrender_pmc.errors import PyrenderPMCError
     with pytest.raises(PyrenderPMCError, match=match):

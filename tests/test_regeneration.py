@@ -357,17 +357,46 @@ def test_seed_measure_of_the_mirror_caustic_with_balance_weights():
     _assert_mirror_blocks_agree(L, ref_c)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("mode", ["variance", "caustics", "variance+caustics", "variance+caustics/paper"])
-@pytest.mark.parametrize("r_mode", ["quantum", "count"])
-def test_chains_of_each_mode_agree_with_path_traced_reference(cbox_ref, mode, r_mode):
-    from test_pmc import AGREE, _assert_agrees
+def _chain_images(cbox_ref, mode, r_mode, seeds=8):
+    from test_pmc import AGREE
     sc, ref = cbox_ref
     mode, _, weights = mode.partition("/")
     imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=(RES, RES), seed=s, regeneration=mode,
                                r_mode=r_mode, caustic_weights=weights or "constant",
-                               **{**AGREE, **MODES[mode]}).image for s in range(200, 208)])
+                               **{**AGREE, **MODES[mode]}).image for s in range(200, 200 + seeds)])
+    return imgs, ref
+
+
+# the sensitivity every chain-agreement run below must show on its own images (power), global: 8 seeds x
+# S = 12 at 32x32 give a per-run spread of ~3 % of the image mean (t threshold 6.1 at 7 dof)
+CHAIN_POWER = 0.08
+
+
+@pytest.mark.parametrize("mode", ["variance", "caustics", "variance+caustics"])
+def test_chains_of_each_mode_agree_with_path_traced_reference(cbox_ref, mode):
+    """Each regeneration mode (quantum deposits, constant weights), chains included, agrees with the stored
+    path-traced reference: block χ², whole image and caustic crop (tests/test_pmc.py's statistic), and the
+    same images reject a global error of CHAIN_POWER (8 %); the caustic crop sees only gross errors at this
+    budget (its per-run spread is ~40 %, test_pmc.py). The exact per-seed checks above carry the fine
+    sensitivity: the seed measure of each mode against the reference and the planted weight error."""
+    from test_pmc import _assert_agrees
+    from pyrender_pmc.testing.agreement import power
+    imgs, ref = _chain_images(cbox_ref, mode, "quantum")
     _assert_agrees(imgs, ref)
+    assert power(imgs, ref, 1 - CHAIN_POWER) and power(imgs, ref, 1 + CHAIN_POWER)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["variance", "caustics", "variance+caustics", "variance+caustics/paper",
+                                  "variance+caustics/balance"])
+@pytest.mark.parametrize("r_mode", ["quantum", "count"])
+def test_chains_of_each_option_agree_with_path_traced_reference(cbox_ref, mode, r_mode):
+    """Every mode x weight option x r_mode (slow: 16-64 s each), with the same power check."""
+    from test_pmc import _assert_agrees
+    from pyrender_pmc.testing.agreement import power
+    imgs, ref = _chain_images(cbox_ref, mode, r_mode)
+    _assert_agrees(imgs, ref)
+    assert power(imgs, ref, 1 - CHAIN_POWER) and power(imgs, ref, 1 + CHAIN_POWER)
 
 
 def test_light_seeds_are_stored_eye_first_in_the_camera_path_conventions(tmp_path):

@@ -53,7 +53,8 @@ def check_output(out: Path, scenes, modes, n_seeds):
         assert (out / entry["reference_exr"]).exists() and (out / entry["reference_png"]).exists()
         for mode in modes:
             rows = {r["method"]: r for r in res["rows"] if r["scene"] == sc and r["mode"] == mode}
-            assert set(rows) == {"PT", "E", "+Lens", "+Reg", "+Lens+Reg"}
+            assert set(rows) == {"PT", "E", "+Lens", "+Reg", "+Lens+Reg", "Best"}
+            assert rows["Best"]["options"].get("preset") == "best"
             for name, r in rows.items():
                 for k in ROW_KEYS:
                     assert k in r, (name, k)

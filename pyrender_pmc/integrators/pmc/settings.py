@@ -12,6 +12,7 @@ import numbers
 from dataclasses import MISSING, dataclass, field, fields
 
 from ...errors import PyrenderPMCError
+from .presets import PRESET_NAMES, preset_options
 
 LENS_CHOICES = ("veach", "new")
 REGENERATION_CHOICES = ("stratified", "variance", "caustics", "variance+caustics")
@@ -31,6 +32,9 @@ def _opt(default, help, cli=None, nargs=None, choices=None, **kw):
 
 @dataclass
 class PMCSettings:
+    preset: str = _opt("paper", "named configuration (presets.py): 'paper' (the defaults below) or 'best' (the most "
+                                "efficient unbiased configuration measured, benchmarks/RESULTS.md); explicit "
+                                "options win over it", cli=str, choices=PRESET_NAMES)
     population: int = _opt(5000, "population size P: chains running at once", cli=int)
     mutations: int = _opt(20, "K: mutations per member per inner step", cli=int)
     radii: tuple = _opt((5.0, 10.0, 50.0), "perturbation mixture: one component per radius d_c, pixels",
@@ -129,6 +133,7 @@ class PMCSettings:
         choice("regeneration", REGENERATION_CHOICES)
         choice("elimination", ELIMINATION_CHOICES)
         choice("adapt_alpha", ADAPT_CHOICES)
+        choice("preset", PRESET_NAMES)
         choice("r_mode", R_MODES)
         choice("caustic_weights", CAUSTIC_WEIGHTS)
         if isinstance(self.radii, (int, float)):
@@ -190,7 +195,8 @@ class PMCSettings:
         if bad:
             raise PyrenderPMCError(f"unknown option(s) for method 'pmc-er-e': {', '.join(bad)} "
                                    f"(known: {', '.join(sorted(known))})")
-        return cls(**options).validate()
+        merged = {**preset_options(options.get("preset", "paper")), **options}
+        return cls(**merged).validate()
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
