@@ -57,6 +57,27 @@ def test_variance_pool_counts_follow_beta_and_R_sums_to_n_uniform():
     assert pool.fix_display_scale(track) == 50.0
 
 
+def test_variance_cap_bounds_each_pixel_and_keeps_the_pool_size():
+    """variance_cap = c: no pixel gets more than c N_uniform extra positions, the excess goes to the other
+    pixels with β > 0 (the pool keeps its size while they have room), R still sums to N_uniform."""
+    rng = np.random.default_rng(4)
+    beta = np.full((8, 8), 1e-3)
+    beta[3, 5] = 10.0                      # one firefly pixel would take ~99 % of the pool
+    beta[0, 0] = 0.0
+    from pyrender_pmc.integrators.pmc.pools.variance import variance_counts
+    free = variance_counts(rng, beta, 2000)
+    assert free[3, 5] > 1900
+    capped = variance_counts(rng, beta, 2000, cap=40)
+    assert capped.max() == 40 and capped.sum() == 2000 and capped[0, 0] == 0
+    full = variance_counts(rng, beta, 10_000, cap=40)   # 63 pixels x 40 < 10 000: every pixel full
+    assert full.sum() == 63 * 40 and full[0, 0] == 0
+    track = dict(count=np.full((8, 8), 16.0), sum_lum=np.full((8, 8), 16.0), sum_lum2=16.0 * (1.0 + beta))
+    pool = VariancePixelPool(n_uniform=2, n_variance=2000, display_scale=50.0, cap=20)
+    counts, R = pool.plan(rng, track, beta.shape)
+    assert (counts - 2).max() <= 40 and counts.sum() == 2 * 64 + 2000
+    np.testing.assert_allclose(counts * R, 2.0)
+
+
 def test_variance_pool_default_display_scale_maps_prepass_mean_to_100():
     rng = np.random.default_rng(2)
     track, mean, _ = _synthetic_track(rng)
@@ -177,13 +198,13 @@ def lum(a):
     return a[..., :3] @ np.array([0.212671, 0.715160, 0.072169])
 
 
-def seed_measure_images(ds, mode, iterations, seed=3, planted=0.0, monkeypatch=None, weights="constant"):
+def seed_measure_images(ds, mode, iterations, seed=3, planted=0.0, monkeypatch=None, weights="constant", **extra):
     """Per outer iteration, the image the seeds alone estimate: every seed paid f R at its raster point
     (the flush) plus the split classes, divided by N_uniform — the expectation of the chains' deposits."""
     if planted:
         monkeypatch.setattr(PMCERE, "PLANTED_WEIGHT_ERROR", planted)
-    d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, caustic_weights=weights, **SEED_MEASURE[mode]),
-               seed=seed)
+    d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, caustic_weights=weights,
+                               **{**SEED_MEASURE[mode], **extra}), seed=seed)
     d.estimate_mean_energy()
     out, prev = [], 0.0
     for _ in range(iterations):
@@ -238,6 +259,14 @@ def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
             assert d.balance and np.all((light.R > 0) & (light.R <= 1)) and np.all(eye.R <= 1)
         else:
             assert 0 < d.w_E < 1 and d.w_E + d.w_L == pytest.approx(1.0)
+
+
+def test_seed_measure_with_a_variance_cap_equals_the_image(cbox_ref, cbox_ds32):
+    """The capped variance pool (variance_cap=1: at most N_uniform extra positions per pixel) keeps the
+    seed measure: the cap changes where positions go, never the weights' sum per pixel."""
+    imgs, d = seed_measure_images(cbox_ds32, "variance", 40, variance_cap=1)
+    _assert_seed_measure_agrees(imgs, cbox_ref[1])
+    assert d.pools[0].stats()["max_positions_per_pixel"] <= 2 * d.set.n_uniform
 
 
 @pytest.mark.parametrize("weights", ["constant", "balance"])

@@ -57,6 +57,8 @@ class PMCSettings:
                                            "'variance+caustics'", cli=str, choices=REGENERATION_CHOICES)
     n_variance: int = _opt(0, "N_variance: extra positions per outer iteration drawn by perceptual variance",
                            cli=int)
+    variance_cap: int = _opt(0, "largest N_variance(i,j) of one pixel, as a multiple of N_uniform; 0: no cap "
+                                "(the paper's)", cli=int)
     n_caustics: int = _opt(0, "N_caustics (N_L): light subpaths traced per outer iteration for the caustics pool",
                            cli=int)
     caustic_weights: str = _opt("constant", "weights of eye- and light-found caustic seeds: 'constant', "
@@ -120,6 +122,7 @@ class PMCSettings:
         integer("n_uniform", 1)
         integer("n_variance", 0)
         integer("n_caustics", 0)
+        integer("variance_cap", 0)
         integer("pilot_steps", 1)
         real("eliminate", 0.0, 1.0, lo_open=True, hi_open=True)
         real("min_continue", 0.0, 1.0, lo_open=True)

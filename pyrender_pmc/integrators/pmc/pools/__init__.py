@@ -13,7 +13,8 @@ def make_pools(settings):
     if r in ("stratified", "caustics"):
         pools.append(StratifiedPixelPool(settings.n_uniform))
     if r in ("variance", "variance+caustics"):
-        pools.append(VariancePixelPool(settings.n_uniform, settings.n_variance, settings.display_scale))
+        pools.append(VariancePixelPool(settings.n_uniform, settings.n_variance, settings.display_scale,
+                                       settings.variance_cap))
     if r in ("caustics", "variance+caustics"):
         pools.append(CausticsPool(settings.n_uniform, settings.n_caustics))
     return pools

@@ -16,7 +16,9 @@ positions stratified inside it, and every seed of the pixel carries
   R_variance(i,j) = N_uniform / (N_uniform + N_variance(i,j)),
 
 so the sum of R over the pixel's positions is N_uniform whatever N_variance(i,j) is: E[Σ R f] = N_uniform I.
-β and the counts depend on iterations before s only (docs/regeneration.md).
+β and the counts depend on iterations before s only (docs/regeneration.md). ``variance_cap`` c > 0 caps
+N_variance(i,j) at c · N_uniform (the paper has no cap; one pre-pass firefly otherwise draws a large share
+of the pool into one pixel: 16 650 of 153 600 positions on the dragon).
 """
 from __future__ import annotations
 
@@ -43,21 +45,39 @@ def perceptual_variance(track, display_scale):
     return beta
 
 
-def variance_counts(rng, beta, n_variance):
-    """N_variance(i,j) ~ Multinomial(n_variance, β / Σβ) (uniform over pixels when Σβ = 0)."""
+def variance_counts(rng, beta, n_variance, cap=None):
+    """N_variance(i,j) ~ Multinomial(n_variance, β / Σβ) (uniform over pixels when Σβ = 0). With ``cap``,
+    no pixel gets more than ``cap`` extra positions: the excess is drawn again, ∝ β, among the pixels below
+    the cap, until none is left or every pixel with β > 0 is full (then fewer than n_variance are placed).
+    A function of β and the random stream only, so decided before the samples it weights."""
     b = np.asarray(beta, np.float64).ravel()
     tot = b.sum()
     p = b / tot if tot > 0 and np.isfinite(tot) else np.full(b.size, 1.0 / b.size)
-    return rng.multinomial(int(n_variance), p).reshape(np.shape(beta))
+    counts = rng.multinomial(int(n_variance), p)
+    if cap is not None:
+        cap = int(cap)
+        while True:
+            over = counts > cap
+            excess = int((counts[over] - cap).sum())
+            if excess == 0:
+                break
+            counts[over] = cap
+            free = (counts < cap) & (p > 0)
+            if not free.any():
+                break
+            q = np.where(free, p, 0.0)
+            counts += rng.multinomial(excess, q / q.sum())
+    return counts.reshape(np.shape(beta))
 
 
 class VariancePixelPool(Pool):
     name = "variance"
     pool_id = K.POOL_PIXEL
 
-    def __init__(self, n_uniform: int, n_variance: int, display_scale=None):
+    def __init__(self, n_uniform: int, n_variance: int, display_scale=None, cap: int = 0):
         self.n_uniform = int(n_uniform)
         self.n_variance = int(n_variance)
+        self.cap = int(cap) * self.n_uniform if cap else None   # extra positions per pixel at most
         self.display_scale = None if display_scale is None else float(display_scale)
         self.beta = None          # β of the last draw (H, W)
         self.counts = None        # positions per pixel of the last draw (H, W)
@@ -75,7 +95,7 @@ class VariancePixelPool(Pool):
         """(counts, R) per pixel from a tracking image: everything the pool decides before tracing."""
         self.fix_display_scale(track)
         self.beta = perceptual_variance(track, self.display_scale)
-        extra = variance_counts(rng, self.beta, self.n_variance)
+        extra = variance_counts(rng, self.beta, self.n_variance, self.cap)
         counts = self.n_uniform + extra
         self.counts = counts
         return counts, self.n_uniform / counts.astype(np.float64)
