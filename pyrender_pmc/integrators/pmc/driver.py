@@ -381,7 +381,11 @@ class PMCERE:
                     if more and deadline is not None:
                         step = np.median(step_times) if step_times else 0.0
                         drain_est = (1.0 / st.eliminate + 2) * step
-                        more = now + 0.5 * float(np.mean(iter_times)) + drain_est < deadline
+                        # start another iteration only if a whole one is expected to fit: a cut iteration
+                        # is mostly paid by the flush (path-tracing noise at n_uniform spp) and, weighted
+                        # like the others, made the average worse (box, 30 s: Err 3-4.5 with S = 2 cut vs
+                        # 1.7 with S = 1 complete)
+                        more = now + float(np.mean(iter_times)) + drain_est < deadline
                     if not more:
                         break
                     self.start_iteration()
@@ -409,7 +413,12 @@ class PMCERE:
         self.population.sync()
         self.stats["S"] = self.iterations
         self.stats["T"] = st.T
-        self.stats["exact"] = self.exact and st.adapt_alpha != "online"
+        # S chosen by the clock (time= without S, more than one iteration): whether another iteration
+        # starts depends on how long the earlier ones took, i.e. on their seeds' energies, so the average
+        # over S is consistent, not exact (docs/pmc.md); each iteration and the end of render stay exact
+        by_time = deadline is not None and st.S is None and self.iterations > 1
+        self.stats["iterations_chosen_by_time"] = by_time
+        self.stats["exact"] = self.exact and st.adapt_alpha != "online" and not by_time
         self.stats["unbiased_end"] = self.exact
         self.finish_stats()
         return interrupted
