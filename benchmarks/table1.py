@@ -103,7 +103,8 @@ SLUG = {"PT": "pt", "E": "e", "+Lens": "e_lens", "+Reg": "e_reg", "+Lens+Reg": "
 # by benchmarks/search_preset.py, beyond the paper; in the default --methods). The variants are not.
 VARIANT_OPTIONS = {"constant": dict(caustic_weights="constant"), "balance": dict(caustic_weights="balance"),
                    "paper": dict(caustic_weights="paper"), "quantum": dict(r_mode="quantum"),
-                   "count": dict(r_mode="count"), "cap4": dict(variance_cap=4)}
+                   "count": dict(r_mode="count"), "cap4": dict(variance_cap=4),
+                   "direct": dict(pt_classes=("emitter", "direct")), "nu4": dict(n_uniform=4)}
 EXTRA_METHODS = ("+Reg/balance", "+Reg/paper", "+Reg/count", "+Reg/balance/count", "+Reg/paper/count", "+Reg/cap4",
                  "+Reg/count/cap4")
 
