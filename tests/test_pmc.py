@@ -84,7 +84,7 @@ def test_agreement_statistic_has_power(agreement_runs):
 
 @pytest.mark.parametrize("opts", [dict(perturbations=("lens",)), dict(perturbations=("caustic",)),
                                   dict(n_uniform=2, S=6), dict(pt_classes=()), dict(elimination="acceptance"),
-                                  dict(preset="best", S=3)],
+                                  dict(preset="best")],
                          ids=["lens-only", "caustic-only", "n_uniform-2", "all-paths", "acceptance-rule",
                               "preset-best"])
 def test_cornell_box_agrees_with_variants(cbox, opts):

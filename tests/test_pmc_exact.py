@@ -239,6 +239,8 @@ def test_presets_supply_options_and_explicit_options_win():
     assert getattr(s2, name) == val and getattr(s2, k) == getattr(s, k)
     a = build_parser().parse_args(["render", "--method", "pmc-er-e", "--preset", "best", "-o", "x.exr"])
     assert PMCSettings.from_options(cli_options(a)) == s
+    assert PMCSettings.from_options({"preset": "paper"}).pt_classes == ()       # the paper: every path
+    assert PMCSettings.from_options({}).preset == "default" and PMCSettings.from_options({}) == PMCSettings()
 
 
 @pytest.mark.parametrize("opts,match", [

@@ -1,21 +1,25 @@
 """Named pmc-er-e configurations (``preset=...``, CLI ``--preset``): a preset supplies option values, and
-every option given explicitly wins over it. ``"paper"`` is the paper's configuration (the dataclass
-defaults: Veach's perturbations, stratified regeneration, every path redistributed except E S* L);
-``"best"`` is the most efficient unbiased configuration measured on this project's scenes at equal time
-(benchmarks/search_preset.py; the figures, machine and command are in benchmarks/RESULTS.md, section
-"preset best"). Every preset is unbiased: presets only choose among the options, each of which is.
+every option given explicitly wins over it. ``"default"`` is the dataclass defaults; ``"paper"`` the
+paper's E as far as it specifies it: every path redistributed (``pt_classes=()``), the rest the defaults
+(Veach's perturbations, stratified regeneration);
+``"best"`` is the most efficient unbiased configuration measured on this project's three scenes at equal
+time (benchmarks/search_preset.py and benchmarks/table1.py; the figures, machine and commands are in
+benchmarks/RESULTS.md, section "preset best"). Every preset is unbiased: presets only choose among the options, each of which is.
 """
 from __future__ import annotations
 
 PRESETS = {
-    "paper": {},
-    # benchmarks/search_preset.py, 30 s equal time, 2 seeds (RESULTS.md "preset best"): on the Cornell box
-    # 1.3x path tracing's efficiency (2.4-3x in the caustic crop), the only configuration found that beats
-    # it there; E D L to the path tracer's NEE (it took half of the mutations), the new lens perturbation,
-    # and 4 positions per pixel per iteration so that several iterations complete in the budget. On the
-    # glass dragon NO configuration tried beats path tracing (this one: 0.02x; the least bad, E with
-    # n_uniform=4: 0.09x): rare bright seeds that chains cannot spread dominate the error there.
-    "best": {"lens": "new", "pt_classes": ("emitter", "direct"), "n_uniform": 4},
+    "default": {},
+    "paper": {"pt_classes": ()},
+    # The configuration with the highest geometric mean of Eff/PT over box, dragon and room at 30 s equal
+    # time (benchmarks/RESULTS.md, "preset best"): today's defaults, pinned here so that a later change
+    # of a default does not silently change what "best" means. Measured (3-4 seeds): Eff/PT 1.13 box,
+    # 2.52 room, 0.072 dragon (geometric mean 0.59); lens="new" 1.40 / 2.04 / 0.053 (0.53: better on the
+    # box only); E D L to the path tracer (pt_classes + "direct") lost on every scene at n_uniform 16/2,
+    # and n_uniform 4 with it (the first pick of a 2-seed box search) 0.96 / 1.61 / 0.046. No
+    # configuration tried beats path tracing on the glass dragon.
+    "best": {"lens": "veach", "perturbations": ("lens", "caustic"), "regeneration": "stratified",
+             "pt_classes": ("emitter",), "elimination": "schedule"},
 }
 PRESET_NAMES = tuple(PRESETS)
 

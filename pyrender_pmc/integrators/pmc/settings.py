@@ -32,9 +32,10 @@ def _opt(default, help, cli=None, nargs=None, choices=None, **kw):
 
 @dataclass
 class PMCSettings:
-    preset: str = _opt("paper", "named configuration (presets.py): 'paper' (the defaults below) or 'best' (the most "
-                                "efficient unbiased configuration measured, benchmarks/RESULTS.md); explicit "
-                                "options win over it", cli=str, choices=PRESET_NAMES)
+    preset: str = _opt("default", "named configuration (presets.py): 'default' (the defaults below), 'paper' (every "
+                                  "path redistributed, pt_classes=()) or 'best' (the most efficient unbiased "
+                                  "configuration measured, benchmarks/RESULTS.md); explicit options win over it",
+                       cli=str, choices=PRESET_NAMES)
     population: int = _opt(5000, "population size P: chains running at once", cli=int)
     mutations: int = _opt(20, "K: mutations per member per inner step", cli=int)
     radii: tuple = _opt((5.0, 10.0, 50.0), "perturbation mixture: one component per radius d_c, pixels",
@@ -198,7 +199,7 @@ class PMCSettings:
         if bad:
             raise PyrenderPMCError(f"unknown option(s) for method 'pmc-er-e': {', '.join(bad)} "
                                    f"(known: {', '.join(sorted(known))})")
-        merged = {**preset_options(options.get("preset", "paper")), **options}
+        merged = {**preset_options(options.get("preset", "default")), **options}
         return cls(**merged).validate()
 
     def as_dict(self) -> dict:
