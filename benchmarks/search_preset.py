@@ -1,7 +1,9 @@
 """Search for the most efficient unbiased pmc-er-e configuration at equal time (issue 10, item 7): every
 candidate and PT rendered with the same time budget and seeds, Err / relMSE / crop Err against the stored
-references, medians of per-seed Eff ratios vs PT. The winner becomes ``preset="best"``
-(pyrender_pmc/integrators/pmc/presets.py); the output table is copied into benchmarks/RESULTS.md.
+references, medians of per-seed Eff ratios vs PT. A shortlist for ``preset="best"``
+(pyrender_pmc/integrators/pmc/presets.py), which is then settled by the three-scene table1 runs (the
+highest geometric mean of Eff/PT over box, dragon and room; benchmarks/RESULTS.md "preset best": the
+2-seed box pick of this search lost there).
 
     python benchmarks/search_preset.py --scenes cornell-box dragon --seconds 30 --seeds 2 --out /tmp/search
 """

@@ -99,8 +99,8 @@ METHODS = ("PT", "E", "+Lens", "+Reg", "+Lens+Reg", "Best")
 SLUG = {"PT": "pt", "E": "e", "+Lens": "e_lens", "+Reg": "e_reg", "+Lens+Reg": "e_lens_reg", "Best": "best"}
 # Variants of a method: "METHOD/V1/V2..." adds each suffix's options (issue 9's benchmark of the weight
 # options: "+Reg/balance", "+Reg/paper", "+Reg/count", "+Reg/balance/count"), and "Best" is
-# preset="best" (pyrender_pmc/integrators/pmc/presets.py: the most efficient unbiased configuration found
-# by benchmarks/search_preset.py, beyond the paper; in the default --methods). The variants are not.
+# preset="best" (pyrender_pmc/integrators/pmc/presets.py: the most efficient unbiased configuration measured
+# on the three scenes, beyond the paper; in the default --methods). The variants are not.
 VARIANT_OPTIONS = {"constant": dict(caustic_weights="constant"), "balance": dict(caustic_weights="balance"),
                    "paper": dict(caustic_weights="paper"), "quantum": dict(r_mode="quantum"),
                    "count": dict(r_mode="count"), "cap4": dict(variance_cap=4),
