@@ -18,8 +18,10 @@ PRESETS = {
     # box only); E D L to the path tracer (pt_classes + "direct") lost on every scene at n_uniform 16/2,
     # and n_uniform 4 with it (the first pick of a 2-seed box search) 0.96 / 1.61 / 0.046. No
     # configuration tried beats path tracing on the glass dragon.
+    # r_mode / variance_cap act only when regeneration pools are added (their sizes depend on the image, so
+    # the preset cannot give them): measured best for +Reg (RESULTS.md "+Reg weight options").
     "best": {"lens": "veach", "perturbations": ("lens", "caustic"), "regeneration": "stratified",
-             "pt_classes": ("emitter",), "elimination": "schedule"},
+             "pt_classes": ("emitter",), "elimination": "schedule", "r_mode": "count", "variance_cap": 4},
 }
 PRESET_NAMES = tuple(PRESETS)
 
