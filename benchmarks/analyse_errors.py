@@ -26,14 +26,10 @@ import pyrender_pmc as pp  # noqa: E402
 from pyrender_pmc import metrics  # noqa: E402
 
 
-def error_map(img, ref, s):
-    Y, Yr = metrics.luminance(img), metrics.luminance(ref)
-    return (s * (Y - Yr) / metrics.tvi(s * Yr)) ** 2, Y, Yr
-
-
 def analyse_run(out: Path, run: dict, ref, s):
     img = np.asarray(pp.read_image(out / run["image"]))[..., :3]
-    e, Y, Yr = error_map(img, ref, s)
+    e = metrics.perceptual_error_map(img, ref, s)
+    Y, Yr = metrics.luminance(img), metrics.luminance(ref)
     flat = np.sort(e.ravel())[::-1]
     tot = max(flat.sum(), 1e-300)
     worst = np.argsort(e.ravel())[::-1][:10]
