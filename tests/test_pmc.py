@@ -57,39 +57,14 @@ def _agreement_images(cbox, seeds=8, **opts):
     return imgs, ref
 
 
-@pytest.fixture(scope="module")
-def agreement_runs(cbox):
-    return _agreement_images(cbox, seeds=12, S=36)
-
-
 def _assert_agrees(imgs, ref):
     ok, d = agrees(imgs, ref, crop=CAUSTIC)
     assert ok, d
 
 
-def test_cornell_box_agrees_with_path_traced_reference(agreement_runs):
-    """12 seeds x S = 36 at 32x32 (the emitter class split off, the default): agrees with the stored
-    2048-spp path-traced reference; at this budget a 2 % global bias fails (test below). The caustic crop's
-    seed-to-seed spread is ~40 % per run at S = 12 (rare, heavy caustic seeds found by BSDF sampling), so
-    the crop t detects only biases of ~25 % here; the exact per-form checks of tests/test_pmc_exact.py
-    see a 2 % caustic-only quantum error."""
-    _assert_agrees(*agreement_runs)
-
-
-def test_agreement_statistic_has_power(agreement_runs):
-    """The same images reject a reference 2 % darker or brighter."""
-    imgs, ref = agreement_runs
-    assert power(imgs, ref, 0.98) and power(imgs, ref, 1.02)
-
-
-@pytest.mark.parametrize("opts", [dict(perturbations=("lens",)), dict(perturbations=("caustic",)),
-                                  dict(n_uniform=2, S=6), dict(pt_classes=()), dict(elimination="acceptance"),
-                                  dict(preset="best")],
-                         ids=["lens-only", "caustic-only", "n_uniform-2", "all-paths", "acceptance-rule",
-                              "preset-best"])
-def test_cornell_box_agrees_with_variants(cbox, opts):
-    """8 seeds x S = 12: detects a ~6 % global bias (per-run spread 2.8 %, t threshold 6.1 at 7 dof)."""
-    _assert_agrees(*_agreement_images(cbox, **opts))
+# The agreement with the reference at CI budget, for E and its variants (lens-only, caustic-only, all
+# paths, the acceptance rule, preset best), lives in tests/test_agreement_cv.py: its control variate sees
+# a 2 % global error at a fifth of the cost of the plain images' statistic below.
 
 
 @pytest.mark.slow

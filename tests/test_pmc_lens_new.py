@@ -356,16 +356,9 @@ def test_lens_new_ratio_check_detects_a_missing_jacobian(ctx):
     assert np.max(np.abs(kern / ref - 1)) > 1e-2
 
 
-# ---- (d) the Cornell box with lens="new" against the path-traced reference ------------------------------
-
-def test_cornell_box_agrees_with_new_lens(cbox_path):
-    """lens="new" on the Cornell box (12 seeds x S = 36 at 32², like the baseline's agreement test): agrees
-    with the path-traced reference, and the same images reject a reference 2 % darker or brighter."""
-    from test_pmc import _agreement_images, _assert_agrees
-    from pyrender_pmc.testing.agreement import power
-    imgs, ref = _agreement_images(pp.load_scene(cbox_path), seeds=12, S=36, lens="new")
-    _assert_agrees(imgs, ref)
-    assert power(imgs, ref, 0.98) and power(imgs, ref, 1.02)
+# ---- (d) the Cornell box and the dragon with lens="new" against the path-traced references: the control-
+# variate agreement of tests/test_agreement_cv.py (configurations box/lens-new, dragon/lens-new, and
+# box/variance+caustics/lens-new; a planted 2 % deposit error fails there)
 
 
 # ---- (a') density over the re-bounced vertices, against the deterministic map in numpy --------------------
@@ -818,15 +811,3 @@ def test_slab_target_geometry_matches_finite_differences():
     ct = w1[:, 1]
     T = (1 - _fresnel(ct, SLAB_IOR)) * (1 - _fresnel(np.sqrt(1 - (1 - ct ** 2) / SLAB_IOR ** 2), 1 / SLAB_IOR))
     np.testing.assert_allclose(c, 0.5 / np.pi * ct * T * LE * g_fd, rtol=1e-5)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("lens", ["veach", "new"])
-def test_dragon_agrees_with_new_and_veach_lens(lens):
-    """E and +Lens on scenes/dragon (40x30, 10 seeds, stratified regeneration) against the stored
-    path-traced reference, whole image and caustic crop. Weak, and stated: E's eye-found caustic seeds are
-    so heavy-tailed at this budget that the same images reject only a global error of about -25 % / +35 %
-    (measured 2026-12-16: t = 1.22 - 23 (f - 1)); the crop t cannot see even 50 % (no crop power is
-    asserted). +Reg's light-traced caustic seeds make the same test 3x sharper (tests/test_regeneration.py)."""
-    from test_regeneration import dragon_agreement
-    dragon_agreement(power_global=(0.75, 1.35), power_crop=(), lens=lens)

@@ -386,46 +386,8 @@ def test_seed_measure_of_the_mirror_caustic_with_balance_weights():
     _assert_mirror_blocks_agree(L, ref_c)
 
 
-def _chain_images(cbox_ref, mode, r_mode, seeds=8):
-    from test_pmc import AGREE
-    sc, ref = cbox_ref
-    mode, _, weights = mode.partition("/")
-    imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=(RES, RES), seed=s, regeneration=mode,
-                               r_mode=r_mode, caustic_weights=weights or "constant",
-                               **{**AGREE, **MODES[mode]}).image for s in range(200, 200 + seeds)])
-    return imgs, ref
-
-
-# the sensitivity every chain-agreement run below must show on its own images (power), global: 8 seeds x
-# S = 12 at 32x32 give a per-run spread of ~3 % of the image mean (t threshold 6.1 at 7 dof)
-CHAIN_POWER = 0.08
-
-
-@pytest.mark.parametrize("mode", ["variance", "caustics", "variance+caustics"])
-def test_chains_of_each_mode_agree_with_path_traced_reference(cbox_ref, mode):
-    """Each regeneration mode (quantum deposits, constant weights), chains included, agrees with the stored
-    path-traced reference: block χ², whole image and caustic crop (tests/test_pmc.py's statistic), and the
-    same images reject a global error of CHAIN_POWER (8 %); the caustic crop sees only gross errors at this
-    budget (its per-run spread is ~40 %, test_pmc.py). The exact per-seed checks above carry the fine
-    sensitivity: the seed measure of each mode against the reference and the planted weight error."""
-    from test_pmc import _assert_agrees
-    from pyrender_pmc.testing.agreement import power
-    imgs, ref = _chain_images(cbox_ref, mode, "quantum")
-    _assert_agrees(imgs, ref)
-    assert power(imgs, ref, 1 - CHAIN_POWER) and power(imgs, ref, 1 + CHAIN_POWER)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("mode", ["variance", "caustics", "variance+caustics", "variance+caustics/paper",
-                                  "variance+caustics/balance"])
-@pytest.mark.parametrize("r_mode", ["quantum", "count"])
-def test_chains_of_each_option_agree_with_path_traced_reference(cbox_ref, mode, r_mode):
-    """Every mode x weight option x r_mode (slow: 16-64 s each), with the same power check."""
-    from test_pmc import _assert_agrees
-    from pyrender_pmc.testing.agreement import power
-    imgs, ref = _chain_images(cbox_ref, mode, r_mode)
-    _assert_agrees(imgs, ref)
-    assert power(imgs, ref, 1 - CHAIN_POWER) and power(imgs, ref, 1 + CHAIN_POWER)
+# The chains of each mode (and every weight option x r_mode, slow) against the reference: the control-variate
+# agreement of tests/test_agreement_cv.py (a 2 % global error seen in every configuration).
 
 
 def test_light_seeds_are_stored_eye_first_in_the_camera_path_conventions(tmp_path):
@@ -524,48 +486,4 @@ def test_cli_save_maps(tmp_path, cbox_path):
                        capture_output=True, text=True)
     assert p.returncode != 0 and "--save-maps" in p.stderr
 
-
-# ---- the dragon: variance+caustics against the stored path-traced reference --------------------------
-
-DRAGON_RES = (40, 30)
-DRAGON_CROP = (19, 27, 18, 30)   # benchmark.caustic_crop [144, 150, 240, 220] at 320x240, /8 (rows, cols)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("weights", ["constant", "balance"])
-def test_dragon_variance_caustics_agrees_with_the_stored_reference(weights):
-    """scenes/dragon at 40x30 (benchmarks/references/dragon_160.npz, 9872 spp at 160x120, box-filtered 4x4),
-    10 seeds of regeneration="variance+caustics": whole-image and caustic-crop t (|t| < t_{1e-4, 9}), with
-    their power checked on the same images (a 15 % global or 20 % crop error is rejected). The block χ² of
-    tests/test_pmc.py is not used: it rejects even the path tracer against its own reference here (χ² ≈ 990
-    over 70 blocks, 10 seeds x 128 spp): glass seen through glass and the caustic make every block's
-    per-seed distribution heavy-tailed (rare bright paths), so its t over 10 seeds is not t-distributed."""
-    dragon_agreement(regeneration="variance+caustics", n_variance=300, n_caustics=2048, caustic_weights=weights)
-
-
-def dragon_agreement(power_global=(0.85, 1.15), power_crop=(0.8, 1.2), **opts):
-    """10 seeds of pmc-er-e with ``opts`` on scenes/dragon at 40x30 against the stored reference: asserts the
-    whole-image and caustic-crop t within t_{1e-4, 9} and that the same images reject a 15 % global or a
-    20 % crop error (the test's power; see the docstring above for why no block χ² is used)."""
-    from pyrender_pmc import metrics
-    from pyrender_pmc.testing.agreement import block_statistic, scaled_reference, thresholds
-    import pathlib
-    root = pathlib.Path(__file__).resolve().parents[1]
-    ref = metrics.load_reference(root / "benchmarks" / "references" / "dragon_160.npz")
-    W, H = DRAGON_RES
-    f = ref.image.shape[0] // H
-    R = np.asarray(ref.image, np.float64).reshape(H, f, W, f, 3).mean(axis=(1, 3))
-    sc = pp.load_scene(root / "scenes" / "dragon" / "dragon.json")
-    imgs = np.array([pp.render(sc, method="pmc-er-e", resolution=DRAGON_RES, seed=s, population=256, mutations=8,
-                               S=12, **opts).image for s in range(300, 310)])
-    _, _, tw, tc = block_statistic(imgs, R, 4, DRAGON_CROP)
-    t_max = thresholds(len(imgs))[1]
-    print(f"dragon {opts}: t whole {tw:.2f}, t crop {tc:.2f} (|t| < {t_max:.2f})")
-    assert abs(tw) < t_max and abs(tc) < t_max, (tw, tc)
-    # the stated sensitivity, on the same images: a 15 % global or a 20 % caustic-crop error is rejected
-    # (measured: 10 seeds' whole-image mean is ~1.4 % uncertain, but it came out -5 % (t -3.7, seeds 300-309)
-    # and +2.7 % (seeds 310-319): heavy tails, so this test sees gross errors only)
-    tw_f = [block_statistic(imgs, R * fac)[2] for fac in power_global]
-    tc_f = [block_statistic(imgs, scaled_reference(R, fac, DRAGON_CROP), 4, DRAGON_CROP)[3] for fac in power_crop]
-    print(f"power: t whole at {power_global}", np.round(tw_f, 2), f"t crop at {power_crop}", np.round(tc_f, 2))
-    assert min(abs(t) for t in tw_f) > t_max and min((abs(t) for t in tc_f), default=np.inf) > t_max
+# The dragon: tests/test_agreement_cv.py (variance+caustics in CI, variance and caustics slow).

@@ -115,8 +115,10 @@ def test_table1_quick_smoke(tmp_path):
     assert "| E | lens |" in text
 
 
+@pytest.mark.slow
 def test_table1_quick_full(tmp_path):
-    """The whole --quick pipeline as a user runs it (3 scenes, both modes, 2 seeds), then the report."""
+    """The whole --quick pipeline as a user runs it (3 scenes, both modes, 2 seeds), then the report. Slow
+    (135 s): the smoke test above keeps the pipeline, its files and a rerun in CI."""
     out = tmp_path / "t1"
     r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "table1.py"), "--quick", "--mode", "both",
                         "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=900)

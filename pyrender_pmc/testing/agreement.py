@@ -10,6 +10,7 @@ sensitivity is checked with it on the same images.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,3 +65,181 @@ def power(imgs, ref, factor, crop=None, block=4):
     """True when the agreement test rejects the reference scaled by ``factor`` (in the crop only if given)."""
     ok, _ = agrees(imgs, scaled_reference(ref, factor, crop), crop=crop if crop is not None else None, block=block)
     return not ok
+
+
+# ---- the control-variate statistic of MCMC renders (tests/test_agreement_cv.py) ----------------------------
+#
+# An energy-redistribution image is its seeds' path-tracing estimate plus what the chains moved:
+#     image = seed_image + D,   D = image - seed_image   (PMCERE.seed_image()).
+# D is zero in expectation when the chains are exact, and far less noisy than the image: a heavy seed's
+# energy stays near its pixel, so it cancels from every region that holds the chains' spread (measured,
+# 2026-12-17, per run of S = 12: whole image 0.3 % vs 2.3 % on the box, 0.5 % vs 13 % on the dragon). The
+# seeds' own expectation is estimated by independent seed-only runs Q of the same pools (no chains,
+# PMCERE.run_seeds_only: 10-20x cheaper per seed), so
+#     estimate = mean_k D_k + mean_j Q_j,   E[estimate] = E[image]   exactly
+# (E[Q] = E[seed_image]: the seeds do not depend on the chains; Q may use more positions per pixel, which
+# changes only the variance of a pool's per-position estimate, never its expectation). Its variance is
+# var(D)/K + var(Q)/J plus the reference's own variance of the mean, and the t of each region is referred
+# to the t distribution with Welch-Satterthwaite degrees of freedom.
+
+LUM = np.array([0.212671, 0.715160, 0.072169])
+
+
+def reference_lum_variance(ref_var):
+    """Per pixel, the variance of the mean luminance from per-channel variances, channels taken as fully
+    correlated ((Σ c_i σ_i)²: an upper bound, so the reference's noise is never understated)."""
+    return (np.sqrt(np.maximum(np.asarray(ref_var, np.float64), 0.0)) @ LUM) ** 2
+
+
+def box_filter(img, H, W):
+    """Average an image (h, w, ...) down to (H, W) (h, w multiples of H, W); a variance image is averaged
+    with ``box_filter(v) / f²`` (independent pixels)."""
+    h, w = img.shape[:2]
+    fy, fx = h // H, w // W
+    return np.asarray(img, np.float64).reshape(H, fy, W, fx, *img.shape[2:]).mean(axis=(1, 3))
+
+
+def region_means(lum_imgs, block, crop):
+    """Per image (K, H, W) luminance: block means (K, nb), whole-image mean (K,), crop mean (K,) or None."""
+    K, H, W = lum_imgs.shape
+    nb_y, nb_x = H // block, W // block
+    b = lum_imgs[:, :nb_y * block, :nb_x * block].reshape(K, nb_y, block, nb_x, block).mean(axis=(2, 4))
+    whole = lum_imgs.mean(axis=(1, 2))
+    c = None
+    if crop is not None:
+        y0, y1, x0, x1 = crop
+        c = lum_imgs[:, y0:y1, x0:x1].mean(axis=(1, 2))
+    return b.reshape(K, -1), whole, c
+
+
+def region_ref(ref_lum, ref_lum_var, block, crop):
+    """The reference's region means and their variances (pixels of a path-traced reference independent)."""
+    mean, whole, c = region_means(ref_lum[None], block, crop)
+    var, wv, cv = region_means(ref_lum_var[None], block, crop)
+    H, W = ref_lum.shape
+    nb = block * block
+    out = [(mean[0], var[0] / nb), (whole[0], wv[0] / (H * W))]
+    if crop is not None:
+        y0, y1, x0, x1 = crop
+        out.append((c[0], cv[0] / ((y1 - y0) * (x1 - x0))))
+    return out
+
+
+def _cv_t(d, q, r, rv):
+    """t and Welch-Satterthwaite dof of mean(d) + mean(q) - r (d: (K, n), q: (J, n), r, rv: (n,))."""
+    K, J = d.shape[0], q.shape[0]
+    a, b = d.var(0, ddof=1) / K, q.var(0, ddof=1) / J
+    var = a + b + rv
+    t = (d.mean(0) + q.mean(0) - r) / np.sqrt(np.where(var > 0, var, np.inf))
+    den = a ** 2 / (K - 1) + b ** 2 / (J - 1)
+    dof = np.where(den > 0, (a + b) ** 2 / np.where(den > 0, den, 1.0), np.inf)
+    dof = np.maximum(dof, min(K, J) - 1)   # never fewer than the smaller sample's
+    return t, dof, np.sqrt(var)
+
+
+@dataclass
+class CVRuns:
+    """K MCMC runs (their images and seed images) and J seed-only runs of the same pools."""
+    images: np.ndarray        # (K, H, W, 3)
+    seed_images: np.ndarray   # (K, H, W, 3)
+    seed_only: np.ndarray     # (J, H, W, 3)
+
+    @property
+    def D(self):
+        return self.images - self.seed_images
+
+
+def cv_statistic(runs: CVRuns, ref, ref_var, crop=None, block=4):
+    """The control-variate agreement of ``runs`` with a reference (H, W, 3) and its variance of the mean:
+    dict with the block χ² and its p-value, the whole-image and crop t, their dof, and the relative standard
+    errors of the whole-image and crop estimates (reference included). ``block=None``: no block χ² (its
+    p is then 1)."""
+    from scipy import stats
+    bl = block or 1
+    d = region_means(lum(runs.D.astype(np.float64)), bl, crop)
+    q = region_means(lum(runs.seed_only.astype(np.float64)), bl, crop)
+    r = region_ref(lum(np.asarray(ref, np.float64)), reference_lum_variance(ref_var), bl, crop)
+    out = {"chi2": None, "p": 1.0}
+    if block:
+        tb, fb, _ = _cv_t(d[0], q[0], *r[0])
+        z = stats.norm.isf(stats.t.sf(tb, fb))
+        out["chi2"] = float((z ** 2).sum())
+        out["p"] = float(stats.chi2.sf(out["chi2"], z.size))
+    for name, i in (("whole", 1), ("crop", 2)):
+        if i == 2 and crop is None:
+            out["t_crop"] = None
+            continue
+        t, f, sd = _cv_t(d[i][:, None], q[i][:, None], np.atleast_1d(r[i][0]), np.atleast_1d(r[i][1]))
+        out[f"t_{name}"], out[f"dof_{name}"] = float(t[0]), float(f[0])
+        out[f"rse_{name}"] = float(sd[0] / r[i][0])
+    return out
+
+
+CV_P_MIN = 1e-3      # the block χ²
+CV_T_ALPHA = 1e-4    # one-sided tail of each of the whole-image and crop t
+
+
+def cv_agrees(runs: CVRuns, ref, ref_var, crop=None, block=4):
+    from scipy import stats
+    s = cv_statistic(runs, ref, ref_var, crop, block)
+    ok = s["p"] > CV_P_MIN and abs(s["t_whole"]) < stats.t.isf(CV_T_ALPHA, s["dof_whole"])
+    if crop is not None:
+        ok = ok and abs(s["t_crop"]) < stats.t.isf(CV_T_ALPHA, s["dof_crop"])
+    return ok, s
+
+
+def cv_power(runs: CVRuns, ref, ref_var, factor, crop=None, block=4):
+    """True when the control-variate test rejects the reference scaled by ``factor`` (in the crop only when
+    ``crop`` is given: then only the crop t decides, as a bias confined to the caustic would be judged)."""
+    from scipy import stats
+    s = cv_statistic(runs, scaled_reference(ref, factor, crop), ref_var, crop, block)
+    if crop is None:
+        return abs(s["t_whole"]) > stats.t.isf(CV_T_ALPHA, s["dof_whole"])
+    return abs(s["t_crop"]) > stats.t.isf(CV_T_ALPHA, s["dof_crop"])
+
+
+def cv_runs(dscene, options: dict, mcmc_seeds, seed_only_seeds, seed_only_options=None, defines=None) -> CVRuns:
+    """Render K = len(mcmc_seeds) PMC-ER-E runs of ``options`` (PMCSettings.from_options) and
+    J = len(seed_only_seeds) seed-only runs of the same pools (``seed_only_options`` overrides, e.g. more
+    positions per pixel: the pools' expectation does not depend on them). ``defines``: kernel -D flags of both
+    (the tests' planted defects)."""
+    from ..integrators.pmc import PMCERE, PMCSettings
+    imgs, seeds, q = [], [], []
+    for s in mcmc_seeds:
+        p = PMCERE(dscene, PMCSettings.from_options(dict(options)), seed=int(s), defines=defines)
+        p.run()
+        imgs.append(p.image())
+        seeds.append(p.seed_image())
+    so = {**options, **(seed_only_options or {})}
+    for s in seed_only_seeds:
+        p = PMCERE(dscene, PMCSettings.from_options(dict(so)), seed=int(s), defines=defines)
+        p.run_seeds_only()
+        q.append(p.image())
+    return CVRuns(np.array(imgs), np.array(seeds), np.array(q))
+
+
+def redistribution_statistic(runs: CVRuns, ref, crop=None, shift=0.0):
+    """The chains alone: t of mean_k D_k against 0 over the whole image and the crop (no seed-only runs and
+    no reference noise: E[D] = 0 when the chains are exact, whatever the seeds). ``shift`` adds that
+    fraction of the reference's region mean to D (the power check: a chain error of that size)."""
+    d = region_means(lum(runs.D.astype(np.float64)), 1, crop)
+    r = region_means(lum(np.asarray(ref, np.float64))[None], 1, crop)
+    K = runs.D.shape[0]
+    out = {}
+    for name, i in (("whole", 1), ("crop", 2)):
+        if d[i] is None:
+            out[f"t_{name}"] = None
+            continue
+        x = d[i] + shift * r[i][0]
+        se = x.std(ddof=1) / math.sqrt(K)
+        out[f"t_{name}"] = float(x.mean() / se) if se > 0 else (0.0 if x.mean() == 0 else math.inf)
+        out[f"rse_{name}"] = float(se / r[i][0])
+    out["dof"] = K - 1
+    return out
+
+
+def redistribution_agrees(runs: CVRuns, ref, crop=None, shift=0.0):
+    from scipy import stats
+    s = redistribution_statistic(runs, ref, crop, shift)
+    t_max = stats.t.isf(CV_T_ALPHA, s["dof"])
+    return all(s[f"t_{k}"] is None or abs(s[f"t_{k}"]) < t_max for k in ("whole", "crop")), s

@@ -97,6 +97,7 @@ class PMCERE:
         self.pending = deque()                   # [seed index, chains not yet started]
         self.iterations = 0
         self.flush_image = np.zeros((self.height, self.width, 3))
+        self.seed_splat = np.zeros((self.height, self.width, 3))   # every seed's f R (+ split) at its pixel
         self.exact = True
         n_slots = K.PERTURB_COUNT_SLOTS
         self.pert = np.zeros((n_slots, 5))      # tried, valid, sum a, displacement x a, energy
@@ -164,6 +165,7 @@ class PMCERE:
             self.batches.append(b)
             n = b.n
             self.stats["seeds_traced"] += n
+            self._splat(self.seed_splat, b.positions, b.f * b.R[:, None] + (b.split if b.split is not None else 0.0))
             if self.set.r_mode == "quantum":
                 mean_chains = b.W / (self.set.M * self.e_d)
             else:
@@ -199,12 +201,18 @@ class PMCERE:
             sel = rest[self.seed_batch[rest] == bi]
             b = self.batches[bi]
             loc = self.seed_local[sel]
-            pos = b.positions[loc]
-            ix = np.clip(np.floor(pos[:, 0]).astype(np.int64), 0, self.width - 1)
-            iy = np.clip(np.floor(pos[:, 1]).astype(np.int64), 0, self.height - 1)
-            np.add.at(self.flush_image, (iy, ix), b.f[loc] * b.R[loc, None])
+            self._splat(self.flush_image, b.positions[loc], b.f[loc] * b.R[loc, None])
         self.stats["seeds_flushed"] += int(rest.size)
         self.stats["energy_flushed"] += float(self.seed_energy[rest].sum())
+
+    def _splat(self, img, positions, values):
+        """Add values (n, 3) at the pixels of raster positions (n, 2): the flush's (and the seed image's)
+        pixel filter, the box of the pixel the point falls in."""
+        if len(positions) == 0:
+            return
+        ix = np.clip(np.floor(positions[:, 0]).astype(np.int64), 0, self.width - 1)
+        iy = np.clip(np.floor(positions[:, 1]).astype(np.int64), 0, self.height - 1)
+        np.add.at(img, (iy, ix), values)
 
     # -- inner step ---------------------------------------------------------------------------------
     def regenerate(self, new_seeds: bool = True):
@@ -423,6 +431,19 @@ class PMCERE:
         self.finish_stats()
         return interrupted
 
+    def run_seeds_only(self, S=None):
+        """Draw and trace S iterations of seeds (default settings.S, else 1) and pay every seed its energy at
+        its raster point, without chains: the image is then :meth:`seed_image`, the path-tracing estimate of
+        the pools (tests: the independent control-variate mean of pyrender_pmc/testing/agreement.py)."""
+        S = S if S is not None else (self.set.S or 1)
+        if self.e_d is None:
+            self.estimate_mean_energy()
+        for _ in range(int(S)):
+            self.start_iteration()
+            self.flush_unreached()
+        self.stats["S"] = self.iterations
+        self.finish_stats()
+
     def run_pilot(self):
         """Exact mode: adapt α on a separate pilot population whose deposits are discarded, then freeze it."""
         pilot = PMCERE(self.ds, replace(self.set, adapt_alpha="online", S=1, T=self.set.pilot_steps),
@@ -438,6 +459,13 @@ class PMCERE:
         """The estimate: (deposits + flushed seeds' energies) / (n_uniform x iterations)."""
         img = self.population.splat_image() + self.flush_image
         return (img / float(max(self.iterations, 1) * self.set.n_uniform)).astype(np.float32)
+
+    def seed_image(self):
+        """The same seeds' own path-tracing estimate, on the image's scale: every seed drawn so far paid f R at
+        its raster point, plus the split classes. Its expectation is the image's when the pools are exact
+        (docs/pmc.md); image() - seed_image() is what the chains moved (zero in expectation when they are
+        exact, and far less noisy than either alone: the tests' control variate)."""
+        return (self.seed_splat / float(max(self.iterations, 1) * self.set.n_uniform)).astype(np.float32)
 
     def seed_records(self):
         """(energy owed W R, energy deposited) per started seed whose chains all finished (n, 2)."""

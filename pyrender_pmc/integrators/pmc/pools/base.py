@@ -29,6 +29,7 @@ class SeedBatch:
     R: np.ndarray              # (n,) regeneration weight carried into every deposit
     path_class: np.ndarray     # (n,) PATH_CLASS_* of each seed's path (0: no path)
     recorder: object = None    # recorder(indices, slots, R_deposit): re-trace seeds `indices` into slots
+    split: np.ndarray = None   # (n, 3) or None: the split classes' energies x R, splatted when traced
     info: dict = field(default_factory=dict)
 
     @property
@@ -60,6 +61,7 @@ def pixel_seed_batch(driver, pool_id: int, positions: np.ndarray, R: np.ndarray,
     ids = driver.new_path_ids(positions.shape[0])
     f, W, split, cls, sig = pop.trace_energies(positions, ids, R, pool_id, driver.split_mask)
     driver.note_split_energy(split, R)
+    split_R = R
     # the caustics pool's weight of eye seeds in its class (a function of the traced path; a constant
     # fixed before sampling, or with caustic_weights="balance" the path's own w_E(x) from the kernel):
     # R = R_pixel x (w_E if in the class else 1). The split classes' energies,
@@ -69,5 +71,5 @@ def pixel_seed_batch(driver, pool_id: int, positions: np.ndarray, R: np.ndarray,
     def recorder(idx, slots, R_dep, positions=positions, ids=ids):  # R_dep: the final R (or 1)
         pop.record(positions[idx], ids[idx], R_dep, pool_id, driver.split_mask, slots)
 
-    return SeedBatch(pool_id=pool_id, positions=positions, f=f, W=W, R=R,
-                     path_class=cls, recorder=recorder, info=info or {})
+    return SeedBatch(pool_id=pool_id, positions=positions, f=f, W=W, R=R, path_class=cls, recorder=recorder,
+                     split=split[:, :3] * np.asarray(split_R, np.float64)[:, None], info=info or {})

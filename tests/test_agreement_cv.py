@@ -1,0 +1,224 @@
+"""PMC-ER-E renders of every lens choice and regeneration mode against the stored path-traced references of
+the Cornell box and the dragon, through the control variate of pyrender_pmc/testing/agreement.py.
+
+Each run's image is split into its seeds' own path-tracing estimate (PMCERE.seed_image) and what the
+chains moved, D = image - seed_image; the estimate mean_k D_k + mean_j Q_j, with Q_j independent seed-only
+runs of the same pools (PMCERE.run_seeds_only), has exactly the expectation of the renders' image, and a
+far lower variance on the whole image (a heavy seed's energy stays near its pixel, so it cancels from D;
+seed-only runs cost a tenth of a run with chains). Statistics (agreement.cv_statistic): whole-image and
+caustic-crop t with Welch-Satterthwaite dof and the reference's own variance included, |t| < t_{1e-4, dof};
+on the box also the 4x4-block χ² (p > 1e-3). Beside it the chains alone (agreement.redistribution_agrees:
+E[D] = 0 whatever the seeds, whole image and crop).
+
+Sensitivity, asserted on the same images (agreement.cv_power): a 2 % global error on the box, 4 % on the
+dragon (GLOBAL_POWER: the dragon's eye seeds are heavy-tailed, its seed-only runs are the cost; the slow
+``/long`` configurations reach 2 %), and for the chains alone 2 % of the image on both. A planted 2 %
+deposit error (-D PMC_TEST_QUANTUM_SCALE) fails on both scenes. The caustic crop's stated sensitivity
+(CONFIGS, measured and asserted) is what the budget reaches, NOT the issues' 4 %: 10-15 % with the
+light-traced caustics pool, 20-45 % with eye-found caustics only (80 % for caustic-only E). In the crop the
+chains of rare, heavy caustic seeds carry energy across the crop's edge, so D's crop spread is 3-10 % of
+the crop per run; the slow ``/long`` box configurations show what minutes of budget reach.
+"""
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pyrender_pmc as pp
+from pyrender_pmc import metrics
+from pyrender_pmc.scene.device import DeviceScene
+from pyrender_pmc.testing import agreement as A
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = dict(population=256, mutations=8, S=12)   # tests/test_pmc.py's AGREE: chains live out their schedule
+
+SCENES = {
+    # resolution, caustic crop (rows, cols; the scene's benchmark crop scaled), reference
+    "box": ((32, 32), (29, 31, 20, 25), ROOT / "tests" / "references" / "cbox_pt_256",
+            ROOT / "scenes" / "cornell-box" / "cornell-box.json"),
+    "dragon": ((40, 30), (19, 27, 18, 30), ROOT / "benchmarks" / "references" / "dragon_160",
+               ROOT / "scenes" / "dragon" / "dragon.json"),
+}
+
+# per pool: the render options, and the seed-only runs' overrides (more positions per run: fewer, cheaper
+# launches; the pools' expectation does not depend on them)
+POOLS = {
+    "stratified": ({}, dict(n_uniform=16)),
+    "variance": (dict(regeneration="variance", n_variance=1024), dict(n_uniform=4, n_variance=4096)),
+    "caustics": (dict(regeneration="caustics", n_caustics=4096), dict(n_uniform=4, n_caustics=16384)),
+    "variance+caustics": (dict(regeneration="variance+caustics", n_variance=1024, n_caustics=4096),
+                          dict(n_uniform=4, n_variance=4096, n_caustics=16384)),
+}
+DRAGON_POOLS = {  # the dragon has 1200 pixels: the same shares per pixel
+    "variance": dict(n_variance=1200), "caustics": dict(n_caustics=4096), "variance+caustics": dict(n_variance=1200),
+}
+
+# the global error every configuration of a scene must reject (asserted on the same images): on the dragon the
+# seed-only runs are the cost — its eye seeds are heavy-tailed (glass seen through glass, the light seen
+# through the dragon: 3 % per run at 192 positions per pixel), so 48 runs (about 50 s) reach 4 %; the chains
+# alone reach 2 % there too (redistribution_agrees), and the slow tests run the seeds to 2 %
+GLOBAL_POWER = {"box": 0.02, "dragon": 0.04}
+
+# configuration: (scene, pool, extra render options, K chain runs, J seed-only runs, stated crop power)
+# crop power: the smallest crop-only error (in steps of 5 %) the same images reject in both signs, measured
+# 2026-12-17 at these budgets and asserted (agreement.cv_power); NOT the issues' 4 % (module docstring)
+CONFIGS = {
+    "box/E": ("box", "stratified", {}, 10, 12, 0.45),
+    "box/E/lens-only": ("box", "stratified", dict(perturbations=("lens",)), 6, 12, None),
+    "box/E/caustic-only": ("box", "stratified", dict(perturbations=("caustic",)), 6, 12, None),
+    "box/E/all-paths": ("box", "stratified", dict(pt_classes=()), 12, 12, None),
+    "box/E/acceptance-rule": ("box", "stratified", dict(elimination="acceptance"), 6, 12, None),
+    "box/E/preset-best": ("box", "stratified", dict(preset="best"), 6, 12, None),
+    "box/E/n_uniform-2": ("box", "stratified", dict(n_uniform=2, S=6), 6, 12, None),
+    "box/lens-new": ("box", "stratified", dict(lens="new"), 10, 12, 0.35),
+    "box/variance": ("box", "variance", {}, 10, 12, 0.45),
+    "box/caustics": ("box", "caustics", {}, 10, 12, 0.10),
+    "box/variance+caustics": ("box", "variance+caustics", {}, 10, 12, 0.15),
+    "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 10, 12, 0.10),
+    "box/variance+caustics/count": ("box", "variance+caustics", dict(r_mode="count"), 6, 12, None),
+    "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 10, 48, 0.20),
+    "dragon/variance+caustics": ("dragon", "variance+caustics", {}, 10, 48, 0.10),
+}
+SLOW_CONFIGS = {   # the dragon's other two modes (their seed-only runs cost a minute each), balance weights
+    "dragon/variance": ("dragon", "variance", {}, 10, 48, None),
+    "dragon/caustics": ("dragon", "caustics", {}, 10, 48, None),
+    "dragon/variance+caustics/balance": ("dragon", "variance+caustics", dict(caustic_weights="balance"), 10, 48, None),
+}
+# long budgets (slow): the dragon's seeds to a 2 % global error, and the box's crop as far as a few minutes go
+# (7th field: the global error asserted instead of GLOBAL_POWER)
+SLOW_CONFIGS.update({
+    "box/caustics/long": ("box", "caustics", {}, 60, 100, None),
+    "box/variance+caustics/long": ("box", "variance+caustics", {}, 40, 100, None),
+    "dragon/lens-new/long": ("dragon", "stratified", dict(lens="new"), 10, 256, None, 0.02),
+    "dragon/variance+caustics/long": ("dragon", "variance+caustics", {}, 10, 256, None, 0.02),
+})
+for _mode in ("variance", "caustics", "variance+caustics"):
+    for _w in ("constant", "balance", "paper"):
+        for _r in ("quantum", "count"):
+            SLOW_CONFIGS[f"box/{_mode}/{_w}/{_r}"] = ("box", _mode, dict(caustic_weights=_w, r_mode=_r), 10, 12, None)
+ALL = {**CONFIGS, **SLOW_CONFIGS}
+
+
+@lru_cache(maxsize=None)
+def scene(name):
+    res, crop, ref_path, scene_path = SCENES[name]
+    W, H = res
+    ref = metrics.load_reference(ref_path)
+    f = ref.image.shape[0] // H
+    img, var = A.box_filter(ref.image, H, W), A.box_filter(ref.variance, H, W) / f ** 2
+    return DeviceScene(pp.load_scene(scene_path), pp.get_context(), resolution=res), img, var, crop
+
+
+def pool_options(scene_name, pool):
+    opts, q = POOLS[pool]
+    opts = {**opts, **(DRAGON_POOLS.get(pool, {}) if scene_name == "dragon" else {})}
+    return opts, q
+
+
+# the options that change the seeds (their positions, weights or split): the seed-only runs take them from
+# the configuration; the others (lens, perturbations, elimination, r_mode) act on the chains only
+SEED_KEYS = ("caustic_weights", "variance_cap", "pt_classes", "display_scale")
+
+
+@lru_cache(maxsize=None)
+def seed_only(scene_name, pool, J, seed_opts=()):
+    """J seed-only runs of a pool with the seed options ``seed_opts`` (shared by the configurations that
+    differ only in what the chains do)."""
+    ds = scene(scene_name)[0]
+    opts, q = pool_options(scene_name, pool)
+    return A.cv_runs(ds, {**RUN, **opts, **dict(seed_opts)}, [], range(900, 900 + J), q).seed_only
+
+
+def config_runs(name, defines=None):
+    sc, pool, extra, K, J = ALL[name][:5]
+    ds = scene(sc)[0]
+    opts, _ = pool_options(sc, pool)
+    r = A.cv_runs(ds, {**RUN, **opts, **extra}, range(200, 200 + K), [], defines=defines)
+    seed_opts = tuple(sorted((k, v) for k, v in extra.items() if k in SEED_KEYS))
+    return A.CVRuns(r.images, r.seed_images, seed_only(sc, pool, J, seed_opts))
+
+
+def check(name, runs):
+    """The box: block χ², whole image and crop. The dragon: whole image and crop only — its 4x4 blocks'
+    per-run values are so heavy-tailed (glass seen through glass, the caustic) that their t is not
+    t-distributed: the χ² rejects even the path tracer against its own reference (tests/test_regeneration.py)."""
+    sc = ALL[name][0]
+    _, ref, var, crop = scene(sc)
+    return A.cv_agrees(runs, ref, var, crop, block=4 if sc == "box" else None)
+
+
+def smallest_crop_error(runs, ref, var, crop):
+    """The smallest crop-only error, in steps of 5 %, that the runs reject in both signs (for the record)."""
+    for c in np.arange(0.05, 1.0, 0.05):
+        if A.cv_power(runs, ref, var, 1 - c, crop) and A.cv_power(runs, ref, var, 1 + c, crop):
+            return round(float(c), 2)
+    return None
+
+
+def assert_agrees(name, runs):
+    sc, _, _, _, _, c = ALL[name][:6]
+    ok, s = check(name, runs)
+    _, ref, var, crop = scene(sc)
+    print(name, {k: (round(v, 4) if isinstance(v, float) else v) for k, v in s.items()},
+          "smallest crop error seen:", smallest_crop_error(runs, ref, var, crop))
+    assert ok, s
+    g = ALL[name][6] if len(ALL[name]) > 6 else GLOBAL_POWER[sc]
+    assert A.cv_power(runs, ref, var, 1 - g) and A.cv_power(runs, ref, var, 1 + g), f"{g:.0%} global error not seen"
+    if c is not None:
+        assert A.cv_power(runs, ref, var, 1 - c, crop) and A.cv_power(runs, ref, var, 1 + c, crop), \
+            f"{c:.0%} crop error not seen"
+    # the chains alone (E[D] = 0): agree, and a deposit error of 2 % of the image is seen
+    ok_d, sd = A.redistribution_agrees(runs, ref, crop)
+    print("  chains alone:", {k: (round(v, 4) if isinstance(v, float) else v) for k, v in sd.items()})
+    assert ok_d, sd
+    for shift in (-0.02, 0.02):
+        s2 = A.redistribution_statistic(runs, ref, None, shift)
+        assert not A.redistribution_agrees(runs, ref, None, shift)[0], (shift, s2)
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_agrees_with_path_traced_reference(name):
+    """Every lens choice, regeneration mode and a few options of E (the variants of the restructure
+    issue) on the box, and +Lens and +Reg on the dragon: agreement, a 2 % global error rejected, and the
+    stated crop error rejected (CONFIGS)."""
+    assert_agrees(name, config_runs(name))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(SLOW_CONFIGS))
+def test_agrees_with_path_traced_reference_slow(name):
+    """The dragon's variance and caustics modes, and every weight option x r_mode of the box."""
+    assert_agrees(name, config_runs(name))
+
+
+@pytest.mark.parametrize("name,define", [("box/lens-new", "PMC_TEST_QUANTUM_SCALE"),
+                                         ("dragon/lens-new", "PMC_TEST_QUANTUM_SCALE")])
+def test_planted_global_error_fails(name, define):
+    """Every deposit 2 % too large (the kernel's planted defect): rejected — on the box by the control-variate
+    statistic, on the dragon by the chains-alone one (its seed-only runs see 4 %; the chains' share of the
+    dragon's image is redistributed, so D moves by the full 2 % of it there)."""
+    runs = config_runs(name, defines={define: "1.02f"})
+    ok, s = check(name, runs)
+    ok_d, sd = A.redistribution_agrees(runs, scene(ALL[name][0])[1], scene(ALL[name][0])[3])
+    print(name, define, s, sd)
+    assert not (ok and ok_d)
+    if ALL[name][0] == "box":
+        assert not ok
+
+
+@pytest.mark.parametrize("pool", ["stratified", "variance+caustics"])
+def test_seed_image_is_what_a_seed_only_run_renders(pool):
+    """PMCERE.seed_image() is the flush of every seed plus the split classes: a seed-only run's image equals
+    it, and in a run with chains it holds the same seeds (the pre-pass and chains never write it)."""
+    from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
+    ds = scene("box")[0]
+    opts, _ = pool_options("box", pool)
+    p = PMCERE(ds, PMCSettings.from_options({**RUN, **opts, "S": 2}), seed=11)
+    p.run_seeds_only()
+    np.testing.assert_allclose(p.image(), p.seed_image(), rtol=1e-4, atol=1e-6)
+    assert p.stats["seeds_flushed"] == p.stats["seeds_traced"] > 0
+    q = PMCERE(ds, PMCSettings.from_options({**RUN, **opts, "S": 2}), seed=11)
+    q.run()
+    assert q.stats["seeds_flushed"] == 0 and q.stats["chains"] > 0
+    assert not np.allclose(q.image(), q.seed_image(), rtol=1e-2, atol=1e-3)   # the chains moved energy
