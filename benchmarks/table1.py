@@ -103,10 +103,12 @@ SLUG = {"PT": "pt", "E": "e", "+Lens": "e_lens", "+Reg": "e_reg", "+Lens+Reg": "
 # on the three scenes, beyond the paper; in the default --methods). The variants are not.
 VARIANT_OPTIONS = {"constant": dict(caustic_weights="constant"), "balance": dict(caustic_weights="balance"),
                    "paper": dict(caustic_weights="paper"), "quantum": dict(r_mode="quantum"),
-                   "count": dict(r_mode="count"), "cap4": dict(variance_cap=4),
+                   "count": dict(r_mode="count"), "cap4": dict(variance_cap=4), "nocap": dict(variance_cap=0),
                    "direct": dict(pt_classes=("emitter", "direct")), "nu4": dict(n_uniform=4)}
+# (since 2026-12-17 the defaults are r_mode="count" and variance_cap=4: "+Reg" is "+Reg/count/cap4", and the
+# old default is "+Reg/quantum/nocap")
 EXTRA_METHODS = ("+Reg/balance", "+Reg/paper", "+Reg/count", "+Reg/balance/count", "+Reg/paper/count", "+Reg/cap4",
-                 "+Reg/count/cap4")
+                 "+Reg/count/cap4", "+Reg/quantum/nocap")
 
 
 def method_slug(method: str) -> str:

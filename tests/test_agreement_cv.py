@@ -64,21 +64,21 @@ GLOBAL_POWER = {"box": 0.02, "dragon": 0.04}
 # crop power: the smallest crop-only error (in steps of 5 %) the same images reject in both signs, measured
 # 2026-12-17 at these budgets and asserted (agreement.cv_power); NOT the issues' 4 % (module docstring)
 CONFIGS = {
-    "box/E": ("box", "stratified", {}, 10, 12, 0.45),
+    "box/E": ("box", "stratified", {}, 10, 12, 0.50),
     "box/E/lens-only": ("box", "stratified", dict(perturbations=("lens",)), 6, 12, None),
     "box/E/caustic-only": ("box", "stratified", dict(perturbations=("caustic",)), 6, 12, None),
     "box/E/all-paths": ("box", "stratified", dict(pt_classes=()), 12, 12, None),
     "box/E/acceptance-rule": ("box", "stratified", dict(elimination="acceptance"), 6, 12, None),
     "box/E/preset-best": ("box", "stratified", dict(preset="best"), 6, 12, None),
     "box/E/n_uniform-2": ("box", "stratified", dict(n_uniform=2, S=6), 6, 12, None),
-    "box/lens-new": ("box", "stratified", dict(lens="new"), 10, 12, 0.35),
+    "box/lens-new": ("box", "stratified", dict(lens="new"), 10, 12, 0.25),
     "box/variance": ("box", "variance", {}, 10, 12, 0.45),
-    "box/caustics": ("box", "caustics", {}, 10, 12, 0.10),
-    "box/variance+caustics": ("box", "variance+caustics", {}, 10, 12, 0.15),
-    "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 10, 12, 0.10),
-    "box/variance+caustics/count": ("box", "variance+caustics", dict(r_mode="count"), 6, 12, None),
-    "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 10, 48, 0.20),
-    "dragon/variance+caustics": ("dragon", "variance+caustics", {}, 10, 48, 0.10),
+    "box/caustics": ("box", "caustics", {}, 20, 24, 0.15),
+    "box/variance+caustics": ("box", "variance+caustics", {}, 20, 24, 0.15),
+    "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 20, 24, 0.15),
+    "box/variance+caustics/quantum": ("box", "variance+caustics", dict(r_mode="quantum", variance_cap=0), 6, 12, None),
+    "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 10, 48, 0.15),
+    "dragon/variance+caustics": ("dragon", "variance+caustics", {}, 10, 48, 0.15),
 }
 SLOW_CONFIGS = {   # the dragon's other two modes (their seed-only runs cost a minute each), balance weights
     "dragon/variance": ("dragon", "variance", {}, 10, 48, None),
@@ -92,7 +92,12 @@ SLOW_CONFIGS.update({
     "box/variance+caustics/long": ("box", "variance+caustics", {}, 40, 100, None),
     "dragon/lens-new/long": ("dragon", "stratified", dict(lens="new"), 10, 256, None, 0.02),
     "dragon/variance+caustics/long": ("dragon", "variance+caustics", {}, 10, 256, None, 0.02),
+    # the caustic crop of E and +Lens (the stratified pool: crop seeds from stratified_seed_only_crop)
+    "box/E/crop": ("box", "stratified", {}, 100, 12, None),
+    "box/lens-new/crop": ("box", "stratified", dict(lens="new"), 150, 12, None),
+    "dragon/lens-new/crop": ("dragon", "stratified", dict(lens="new"), 40, 48, None),
 })
+CROP_J2 = {"dragon/lens-new/crop": 400}   # crop seed-only runs, where more than CROP_SEEDS
 for _mode in ("variance", "caustics", "variance+caustics"):
     for _w in ("constant", "balance", "paper"):
         for _r in ("quantum", "count"):
@@ -130,13 +135,27 @@ def seed_only(scene_name, pool, J, seed_opts=()):
     return A.cv_runs(ds, {**RUN, **opts, **dict(seed_opts)}, [], range(900, 900 + J), q).seed_only
 
 
+# the stratified pool's crop: seed-only runs of the crop's pixels alone (agreement.stratified_seed_only_crop:
+# 6x more precision per second than whole seed-only runs on the dragon, 40x on the box), positions per pixel
+CROP_SEEDS = {"box": (4096, 40), "dragon": (1024, 40)}
+
+
+@lru_cache(maxsize=None)
+def seed_only_crop(scene_name, J2, seed_opts=()):
+    ds, _, _, crop = scene(scene_name)
+    n, _ = CROP_SEEDS[scene_name]
+    return A.stratified_seed_only_crop(ds, {**RUN, **dict(seed_opts)}, crop, n, range(5000, 5000 + J2))
+
+
 def config_runs(name, defines=None):
     sc, pool, extra, K, J = ALL[name][:5]
     ds = scene(sc)[0]
     opts, _ = pool_options(sc, pool)
     r = A.cv_runs(ds, {**RUN, **opts, **extra}, range(200, 200 + K), [], defines=defines)
     seed_opts = tuple(sorted((k, v) for k, v in extra.items() if k in SEED_KEYS))
-    return A.CVRuns(r.images, r.seed_images, seed_only(sc, pool, J, seed_opts))
+    J2 = CROP_J2.get(name, CROP_SEEDS[sc][1])
+    crop_q = seed_only_crop(sc, J2, seed_opts) if pool == "stratified" else None
+    return A.CVRuns(r.images, r.seed_images, seed_only(sc, pool, J, seed_opts), crop_q)
 
 
 def check(name, runs):

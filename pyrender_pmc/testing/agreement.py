@@ -143,6 +143,7 @@ class CVRuns:
     images: np.ndarray        # (K, H, W, 3)
     seed_images: np.ndarray   # (K, H, W, 3)
     seed_only: np.ndarray     # (J, H, W, 3)
+    seed_only_crop: np.ndarray = None   # (J2,) crop-mean luminances of seed-only runs of the crop alone
 
     @property
     def D(self):
@@ -158,6 +159,8 @@ def cv_statistic(runs: CVRuns, ref, ref_var, crop=None, block=4):
     bl = block or 1
     d = region_means(lum(runs.D.astype(np.float64)), bl, crop)
     q = region_means(lum(runs.seed_only.astype(np.float64)), bl, crop)
+    if runs.seed_only_crop is not None and crop is not None:
+        q = (q[0], q[1], np.asarray(runs.seed_only_crop, np.float64))
     r = region_ref(lum(np.asarray(ref, np.float64)), reference_lum_variance(ref_var), bl, crop)
     out = {"chi2": None, "p": 1.0}
     if block:
@@ -243,3 +246,30 @@ def redistribution_agrees(runs: CVRuns, ref, crop=None, shift=0.0):
     s = redistribution_statistic(runs, ref, crop, shift)
     t_max = stats.t.isf(CV_T_ALPHA, s["dof"])
     return all(s[f"t_{k}"] is None or abs(s[f"t_{k}"]) < t_max for k in ("whole", "crop")), s
+
+
+def stratified_seed_only_crop(dscene, options: dict, crop, n_per_pixel: int, seeds) -> np.ndarray:
+    """Seed-only estimates of the crop alone for the stratified pool (E, lens choices): per seed, n_per_pixel
+    stratified positions in each crop pixel, paid f R plus the split classes, averaged; returns the crop's
+    mean luminance per seed (len(seeds),). The stratified pool's estimate of a pixel depends on that pixel's
+    positions only, so this has the crop's expectation of the full pool's seed image at a fraction of the
+    cost (the crop's eye-found caustics need millions of paths)."""
+    from ..integrators.pmc import PMCERE, PMCSettings
+    from ..integrators.pmc import constants as K
+    from ..integrators.pmc.pools.base import pixel_seed_batch
+    from ..integrators.pmc.pools.stratified import stratified_positions
+    y0, y1, x0, x1 = crop
+    out = []
+    for s in seeds:
+        p = PMCERE(dscene, PMCSettings.from_options(dict(options)), seed=int(s))
+        if p.set.regeneration != "stratified":
+            raise ValueError("stratified_seed_only_crop: the stratified pool only")
+        p.estimate_mean_energy()
+        counts = np.zeros((p.height, p.width), np.int64)
+        counts[y0:y1, x0:x1] = int(n_per_pixel)
+        pos = stratified_positions(p.rng, p.width, p.height, counts)
+        b = pixel_seed_batch(p, K.POOL_PIXEL, pos, np.ones(pos.shape[0], np.float32))
+        img = np.zeros((p.height, p.width, 3))
+        p._splat(img, b.positions, b.f * b.R[:, None] + b.split)
+        out.append(lum(img[y0:y1, x0:x1] / n_per_pixel).mean())
+    return np.array(out)

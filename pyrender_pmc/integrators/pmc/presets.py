@@ -19,7 +19,8 @@ PRESETS = {
     # and n_uniform 4 with it (the first pick of a 2-seed box search) 0.96 / 1.61 / 0.046. No
     # configuration tried beats path tracing on the glass dragon.
     # r_mode / variance_cap act only when regeneration pools are added (their sizes depend on the image, so
-    # the preset cannot give them): measured best for +Reg (RESULTS.md "+Reg weight options").
+    # the preset cannot give them): measured best for +Reg (RESULTS.md "+Reg weight options"), and since
+    # 2026-12-17 also the defaults; pinned here for the same reason as the rest.
     "best": {"lens": "veach", "perturbations": ("lens", "caustic"), "regeneration": "stratified",
              "pt_classes": ("emitter",), "elimination": "schedule", "r_mode": "count", "variance_cap": 4},
 }

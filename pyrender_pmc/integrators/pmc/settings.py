@@ -58,14 +58,15 @@ class PMCSettings:
                                            "'variance+caustics'", cli=str, choices=REGENERATION_CHOICES)
     n_variance: int = _opt(0, "N_variance: extra positions per outer iteration drawn by perceptual variance",
                            cli=int)
-    variance_cap: int = _opt(0, "largest N_variance(i,j) of one pixel, as a multiple of N_uniform; 0: no cap "
+    variance_cap: int = _opt(4, "largest N_variance(i,j) of one pixel, as a multiple of N_uniform; 0: no cap "
                                 "(the paper's)", cli=int)
     n_caustics: int = _opt(0, "N_caustics (N_L): light subpaths traced per outer iteration for the caustics pool",
                            cli=int)
     caustic_weights: str = _opt("constant", "weights of eye- and light-found caustic seeds: 'constant', "
                                             "'balance' (per path), 'paper'", cli=str, choices=CAUSTIC_WEIGHTS)
-    r_mode: str = _opt("quantum", "how a seed's weight R enters: 'quantum' (deposits R e_d) or 'count' "
-                                  "(chain count from W R, deposits e_d)", cli=str, choices=R_MODES)
+    r_mode: str = _opt("count", "how a seed's weight R enters: 'count' (chain count from W R, deposits e_d: "
+                                "equal deposition kept) or 'quantum' (chain count from W, deposits R e_d)",
+                       cli=str, choices=R_MODES)
     display_scale: float | None = _opt(None, "radiance to cd/m^2 for the perceptual variance (default: "
                                              "the pre-pass's mean luminance maps to 100 cd/m^2)", cli=float)
     pt_classes: tuple = _opt(("emitter",), "path classes estimated by path tracing and never redistributed "
