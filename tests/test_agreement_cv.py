@@ -61,7 +61,7 @@ DRAGON_POOLS = {  # the dragon has 1200 pixels: the same shares per pixel
 GLOBAL_POWER = {"box": 0.02, "dragon": 0.04}
 
 # configuration: (scene, pool, extra render options, K chain runs, J seed-only runs, stated crop power)
-# crop power: the smallest crop-only error (in steps of 5 %) the same images reject in both signs, measured
+# crop power: the smallest crop-only error (measured in steps of 1 %) the same images reject in both signs, measured
 # 2026-12-17 at these budgets and asserted (agreement.cv_power); NOT the issues' 4 % (module docstring)
 CONFIGS = {
     "box/E": ("box", "stratified", {}, 10, 12, 0.50),
@@ -88,14 +88,18 @@ SLOW_CONFIGS = {   # the dragon's other two modes (their seed-only runs cost a m
 # long budgets (slow): the dragon's seeds to a 2 % global error, and the box's crop as far as a few minutes go
 # (7th field: the global error asserted instead of GLOBAL_POWER)
 SLOW_CONFIGS.update({
-    "box/caustics/long": ("box", "caustics", {}, 60, 100, None),
-    "box/variance+caustics/long": ("box", "variance+caustics", {}, 40, 100, None),
-    "dragon/lens-new/long": ("dragon", "stratified", dict(lens="new"), 10, 256, None, 0.02),
-    "dragon/variance+caustics/long": ("dragon", "variance+caustics", {}, 10, 256, None, 0.02),
+    # measured 2026-12-17 (smallest crop error rejected, 5 % steps; run time alone on this 2-core machine):
+    # box caustics 5 % (157 s), variance+caustics 5 % (154 s); dragon: 2 % global for lens=new (216 s) and
+    # variance+caustics (254 s), crop 10 %; E and lens=new on the box 10 % (151 s, 186 s), lens=new on the
+    # dragon 10 % (187 s: the dragon reference's own crop noise, 0.76 %, is a third of the error there)
+    "box/caustics/long": ("box", "caustics", {}, 60, 100, 0.06),
+    "box/variance+caustics/long": ("box", "variance+caustics", {}, 40, 100, 0.06),
+    "dragon/lens-new/long": ("dragon", "stratified", dict(lens="new"), 10, 256, 0.15, 0.02),
+    "dragon/variance+caustics/long": ("dragon", "variance+caustics", {}, 10, 256, 0.12, 0.02),
     # the caustic crop of E and +Lens (the stratified pool: crop seeds from stratified_seed_only_crop)
-    "box/E/crop": ("box", "stratified", {}, 100, 12, None),
-    "box/lens-new/crop": ("box", "stratified", dict(lens="new"), 150, 12, None),
-    "dragon/lens-new/crop": ("dragon", "stratified", dict(lens="new"), 40, 48, None),
+    "box/E/crop": ("box", "stratified", {}, 100, 12, 0.12),
+    "box/lens-new/crop": ("box", "stratified", dict(lens="new"), 150, 12, 0.12),
+    "dragon/lens-new/crop": ("dragon", "stratified", dict(lens="new"), 40, 48, 0.12),
 })
 CROP_J2 = {"dragon/lens-new/crop": 400}   # crop seed-only runs, where more than CROP_SEEDS
 for _mode in ("variance", "caustics", "variance+caustics"):
@@ -168,9 +172,20 @@ def check(name, runs):
 
 
 def smallest_crop_error(runs, ref, var, crop):
-    """The smallest crop-only error, in steps of 5 %, that the runs reject in both signs (for the record)."""
-    for c in np.arange(0.05, 1.0, 0.05):
+    """The smallest crop-only error, in steps of 1 %, that the runs reject in both signs (for the record)."""
+    for c in np.arange(0.01, 1.0, 0.01):
         if A.cv_power(runs, ref, var, 1 - c, crop) and A.cv_power(runs, ref, var, 1 + c, crop):
+            return round(float(c), 2)
+    return None
+
+
+def smallest_chain_crop_error(runs, ref, crop):
+    """The same for the chains alone: the smallest chain error of the crop (a fraction of its reference
+    mean added to D's crop) that redistribution_agrees rejects in both signs."""
+    from scipy import stats
+    t_max = stats.t.isf(A.CV_T_ALPHA, runs.D.shape[0] - 1)
+    for c in np.arange(0.01, 1.0, 0.01):
+        if all(abs(A.redistribution_statistic(runs, ref, crop, sh)["t_crop"]) > t_max for sh in (-c, c)):
             return round(float(c), 2)
     return None
 
@@ -189,7 +204,8 @@ def assert_agrees(name, runs):
             f"{c:.0%} crop error not seen"
     # the chains alone (E[D] = 0): agree, and a deposit error of 2 % of the image is seen
     ok_d, sd = A.redistribution_agrees(runs, ref, crop)
-    print("  chains alone:", {k: (round(v, 4) if isinstance(v, float) else v) for k, v in sd.items()})
+    print("  chains alone:", {k: (round(v, 4) if isinstance(v, float) else v) for k, v in sd.items()},
+          "smallest crop error seen:", smallest_chain_crop_error(runs, ref, crop))
     assert ok_d, sd
     for shift in (-0.02, 0.02):
         s2 = A.redistribution_statistic(runs, ref, None, shift)
