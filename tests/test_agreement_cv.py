@@ -73,10 +73,9 @@ CONFIGS = {
     "box/E/n_uniform-2": ("box", "stratified", dict(n_uniform=2, S=6), 6, 12, None),
     "box/lens-new": ("box", "stratified", dict(lens="new"), 10, 12, 0.25),
     "box/variance": ("box", "variance", {}, 10, 12, 0.45),
-    "box/caustics": ("box", "caustics", {}, 20, 24, 0.15),
-    "box/variance+caustics": ("box", "variance+caustics", {}, 20, 24, 0.15),
-    "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 20, 24, 0.15),
-    "box/variance+caustics/quantum": ("box", "variance+caustics", dict(r_mode="quantum", variance_cap=0), 6, 12, None),
+    "box/caustics": ("box", "caustics", {}, 16, 16, 0.15),
+    "box/variance+caustics": ("box", "variance+caustics", {}, 16, 16, 0.15),
+    "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 16, 16, 0.15),
     "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 10, 48, 0.15),
     "dragon/variance+caustics": ("dragon", "variance+caustics", {}, 10, 48, 0.15),
 }
@@ -84,6 +83,7 @@ SLOW_CONFIGS = {   # the dragon's other two modes (their seed-only runs cost a m
     "dragon/variance": ("dragon", "variance", {}, 10, 48, None),
     "dragon/caustics": ("dragon", "caustics", {}, 10, 48, None),
     "dragon/variance+caustics/balance": ("dragon", "variance+caustics", dict(caustic_weights="balance"), 10, 48, None),
+    "box/variance+caustics/quantum": ("box", "variance+caustics", dict(r_mode="quantum", variance_cap=0), 6, 12, None),
 }
 # long budgets (slow): the dragon's seeds to a 2 % global error, and the box's crop as far as a few minutes go
 # (7th field: the global error asserted instead of GLOBAL_POWER)

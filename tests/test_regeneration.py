@@ -446,7 +446,7 @@ def test_render_result_carries_the_maps(tmp_path):
     sc = mirror_scene(res)
     r = pp.render(sc, method="pmc-er-e", resolution=(res, res), seed=1, population=256, mutations=4, S=2,
                   regeneration="variance+caustics", n_variance=512, n_caustics=4096, pt_classes=(),
-                  caustic_weights="balance")
+                  caustic_weights="balance", variance_cap=0)   # uncapped: all 512 extra positions are placed
     m, st = r.stats["maps"], r.stats
     assert set(m) == {"beta", "seed_counts", "caustic_seeds"}
     assert all(np.shape(a) == (res, res) for a in m.values())
