@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy import stats
 
 import pyrender_pmc as pp
 from pyrender_pmc.errors import PyrenderPMCError

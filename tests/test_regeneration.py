@@ -169,9 +169,6 @@ def _assert_mirror_blocks_agree(imgs, ref):
 
 # ---- every mode estimates the image: the seed measure (no chains) and the chains ---------------------
 
-# chain renders (AGREE of test_pmc.py: n_uniform = 1)
-MODES = {"stratified": {}, "variance": dict(n_variance=1024), "caustics": dict(n_caustics=4096),
-         "variance+caustics": dict(n_variance=1024, n_caustics=4096)}
 # the seed-measure test: 4 positions per pixel per iteration (1 spp iterations of the eye-found caustic are
 # so skewed that 40 of them often miss it altogether) and 65536 light paths (power against a 5 % planted
 # weight error on the caustic: t = 6 to 10 at 40 iterations, |t| < 2.2 without it, seeds 3-5)

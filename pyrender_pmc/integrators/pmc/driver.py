@@ -11,7 +11,6 @@ their own raster point; which seeds those are depends only on the fixed order, n
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections import deque
 from dataclasses import replace
