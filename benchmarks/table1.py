@@ -328,11 +328,6 @@ def rerun(record: dict, device=None, repo=REPO):
 
 # ---------------------------------------------------------------------------------------- references
 
-def box_filter(a: np.ndarray, k: int) -> np.ndarray:
-    h, w = a.shape[0] // k, a.shape[1] // k
-    return a[:h * k, :w * k].reshape(h, k, w, k, -1).mean(axis=(1, 3))
-
-
 def _reference_candidates(scene_file: str):
     """(path stem, resolution (w, h), spp) of the stored references of a scene file."""
     out = []
@@ -372,7 +367,7 @@ def find_reference(scene_file: str, resolution):
     ref = metrics.load_reference(stem)
     mean, var = ref.image, ref.variance
     if k > 1:
-        mean, var = box_filter(mean, k), box_filter(var, k) / (k * k)
+        mean, var = metrics.box_filter(mean, k), metrics.box_filter(var, k) / (k * k)
     desc = dict(kind="stored", path=str(Path(ref.path).resolve().relative_to(REPO)) if str(ref.path).startswith(
         str(REPO)) else str(ref.path), stored_resolution=[int(w * k), int(h * k)], box_filter=k, spp=spp,
         samples_per_benchmark_pixel=per_pixel)

@@ -151,6 +151,13 @@ def luminance(image) -> np.ndarray:
     return a[..., :3] @ np.asarray(LUMINANCE_WEIGHTS)
 
 
+def box_filter(a: np.ndarray, k: int) -> np.ndarray:
+    """Average k x k pixel blocks: an HxW(xC) image to (H // k)x(W // k)(xC) (a variance of the mean goes to
+    ``box_filter(v, k) / k²``: independent pixels)."""
+    h, w = a.shape[0] // k, a.shape[1] // k
+    return a[:h * k, :w * k].reshape(h, k, w, k, -1).mean(axis=(1, 3))
+
+
 def _check_crop(crop, shape, what="crop"):
     if crop is None:
         return None

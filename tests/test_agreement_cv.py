@@ -115,7 +115,7 @@ def scene(name):
     W, H = res
     ref = metrics.load_reference(ref_path)
     f = ref.image.shape[0] // H
-    img, var = A.box_filter(ref.image, H, W), A.box_filter(ref.variance, H, W) / f ** 2
+    img, var = metrics.box_filter(ref.image, f), metrics.box_filter(ref.variance, f) / f ** 2
     return DeviceScene(pp.load_scene(scene_path), pp.get_context(), resolution=res), img, var, crop
 
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..metrics import LUMINANCE_WEIGHTS
+
 
 def lum(img):
     return 0.212671 * img[..., 0] + 0.715160 * img[..., 1] + 0.072169 * img[..., 2]
@@ -82,21 +84,10 @@ def power(imgs, ref, factor, crop=None, block=4):
 # var(D)/K + var(Q)/J plus the reference's own variance of the mean, and the t of each region is referred
 # to the t distribution with Welch-Satterthwaite degrees of freedom.
 
-LUM = np.array([0.212671, 0.715160, 0.072169])
-
-
 def reference_lum_variance(ref_var):
     """Per pixel, the variance of the mean luminance from per-channel variances, channels taken as fully
     correlated ((Σ c_i σ_i)²: an upper bound, so the reference's noise is never understated)."""
-    return (np.sqrt(np.maximum(np.asarray(ref_var, np.float64), 0.0)) @ LUM) ** 2
-
-
-def box_filter(img, H, W):
-    """Average an image (h, w, ...) down to (H, W) (h, w multiples of H, W); a variance image is averaged
-    with ``box_filter(v) / f²`` (independent pixels)."""
-    h, w = img.shape[:2]
-    fy, fx = h // H, w // W
-    return np.asarray(img, np.float64).reshape(H, fy, W, fx, *img.shape[2:]).mean(axis=(1, 3))
+    return (np.sqrt(np.maximum(np.asarray(ref_var, np.float64), 0.0)) @ np.asarray(LUMINANCE_WEIGHTS)) ** 2
 
 
 def region_means(lum_imgs, block, crop):
@@ -270,6 +261,6 @@ def stratified_seed_only_crop(dscene, options: dict, crop, n_per_pixel: int, see
         pos = stratified_positions(p.rng, p.width, p.height, counts)
         b = pixel_seed_batch(p, K.POOL_PIXEL, pos, np.ones(pos.shape[0], np.float32))
         img = np.zeros((p.height, p.width, 3))
-        p._splat(img, b.positions, b.f * b.R[:, None] + b.split)
+        p._splat(img, b.positions, b.paid_energy())
         out.append(lum(img[y0:y1, x0:x1] / n_per_pixel).mean())
     return np.array(out)

@@ -96,7 +96,6 @@ class PMCERE:
         self.pending = deque()                   # [seed index, chains not yet started]
         self.iterations = 0
         self.flush_image = np.zeros((self.height, self.width, 3))
-        self.seed_splat = np.zeros((self.height, self.width, 3))   # every seed's f R (+ split) at its pixel
         self.exact = True
         n_slots = K.PERTURB_COUNT_SLOTS
         self.pert = np.zeros((n_slots, 5))      # tried, valid, sum a, displacement x a, energy
@@ -164,7 +163,6 @@ class PMCERE:
             self.batches.append(b)
             n = b.n
             self.stats["seeds_traced"] += n
-            self._splat(self.seed_splat, b.positions, b.f * b.R[:, None] + (b.split if b.split is not None else 0.0))
             if self.set.r_mode == "quantum":
                 mean_chains = b.W / (self.set.M * self.e_d)
             else:
@@ -205,13 +203,19 @@ class PMCERE:
         self.stats["energy_flushed"] += float(self.seed_energy[rest].sum())
 
     def _splat(self, img, positions, values):
-        """Add values (n, 3) at the pixels of raster positions (n, 2): the flush's (and the seed image's)
-        pixel filter, the box of the pixel the point falls in."""
+        """Add values (n,) or (n, C) into img (H, W) or (H, W, C) at the pixels of raster positions (n, 2):
+        the pixel filter of the flush, the seed image and the maps (the box of the pixel the point falls in,
+        clamped to the image)."""
         if len(positions) == 0:
             return
         ix = np.clip(np.floor(positions[:, 0]).astype(np.int64), 0, self.width - 1)
         iy = np.clip(np.floor(positions[:, 1]).astype(np.int64), 0, self.height - 1)
-        np.add.at(img, (iy, ix), values)
+        flat, n = iy * self.width + ix, self.width * self.height
+        v = np.asarray(values, np.float64)
+        if v.ndim == 1:
+            img += np.bincount(flat, v, n).reshape(img.shape)
+        else:
+            img += np.stack([np.bincount(flat, v[:, c], n) for c in range(v.shape[1])], -1).reshape(img.shape)
 
     # -- inner step ---------------------------------------------------------------------------------
     def regenerate(self, new_seeds: bool = True):
@@ -464,7 +468,10 @@ class PMCERE:
         its raster point, plus the split classes. Its expectation is the image's when the pools are exact
         (docs/pmc.md); image() - seed_image() is what the chains moved (zero in expectation when they are
         exact, and far less noisy than either alone: the tests' control variate)."""
-        return (self.seed_splat / float(max(self.iterations, 1) * self.set.n_uniform)).astype(np.float32)
+        img = np.zeros((self.height, self.width, 3))
+        for b in self.batches:
+            self._splat(img, b.positions, b.paid_energy())
+        return (img / float(max(self.iterations, 1) * self.set.n_uniform)).astype(np.float32)
 
     def seed_records(self):
         """(energy owed W R, energy deposited) per started seed whose chains all finished (n, 2)."""
@@ -483,11 +490,9 @@ class PMCERE:
         for b in self.batches:
             if not b.n:
                 continue
-            ix = np.clip(np.floor(b.positions[:, 0]).astype(np.int64), 0, W - 1)
-            iy = np.clip(np.floor(b.positions[:, 1]).astype(np.int64), 0, H - 1)
-            np.add.at(counts, (iy, ix), 1.0)
+            self._splat(counts, b.positions, np.ones(b.n))
             if b.pool_id == K.POOL_CAUSTICS:
-                np.add.at(caustic, (iy, ix), 1.0)
+                self._splat(caustic, b.positions, np.ones(b.n))
         out = {"seed_counts": counts}
         beta = next((p.beta for p in self.pools if getattr(p, "beta", None) is not None), None)
         if beta is not None:

@@ -36,6 +36,12 @@ class SeedBatch:
     def n(self) -> int:
         return int(self.W.shape[0])
 
+    def paid_energy(self) -> np.ndarray:
+        """(n, 3): what each seed contributes when paid at its raster point instead of redistributed — f R,
+        plus its split classes' energies (PMCERE.seed_image: the seeds' own path-tracing estimate)."""
+        e = self.f * self.R[:, None]
+        return e + self.split if self.split is not None else e
+
     def record(self, indices, slots, R_deposit):
         """Re-trace seeds ``indices`` into population ``slots``; their headers carry ``R_deposit`` (the
         weight every deposit of the chain is multiplied by: R, or 1 when R entered the chain count)."""
@@ -61,7 +67,7 @@ def pixel_seed_batch(driver, pool_id: int, positions: np.ndarray, R: np.ndarray,
     ids = driver.new_path_ids(positions.shape[0])
     f, W, split, cls, sig = pop.trace_energies(positions, ids, R, pool_id, driver.split_mask)
     driver.note_split_energy(split, R)
-    split_R = R
+    split_rgb = split[:, :3] * np.asarray(R, np.float64)[:, None]   # splatted with the pixel's R (before w_E)
     # the caustics pool's weight of eye seeds in its class (a function of the traced path; a constant
     # fixed before sampling, or with caustic_weights="balance" the path's own w_E(x) from the kernel):
     # R = R_pixel x (w_E if in the class else 1). The split classes' energies,
@@ -72,4 +78,4 @@ def pixel_seed_batch(driver, pool_id: int, positions: np.ndarray, R: np.ndarray,
         pop.record(positions[idx], ids[idx], R_dep, pool_id, driver.split_mask, slots)
 
     return SeedBatch(pool_id=pool_id, positions=positions, f=f, W=W, R=R, path_class=cls, recorder=recorder,
-                     split=split[:, :3] * np.asarray(split_R, np.float64)[:, None], info=info or {})
+                     split=split_rgb, info=info or {})
