@@ -21,6 +21,11 @@ Stopping (whichever comes first; targets are checked after every chunk once ``--
   tracer's caustics) until they are sampled often: judge a caustic scene's reference with
   ``metrics.reference_noise_ok`` against the error you measure, in the caustic crop too.
 
+``--window x0,y0,x1,y1`` / ``--caustic-crop`` render that pixel window alone (a crop reference, e.g. the
+caustic to 0.1 % while the whole image stays at 1 %): its record holds the window; give it seeds the
+whole-image reference of the same scene has not used (``--seed``), then pool the two with
+``metrics.pool_references`` (the tests do: tests/test_agreement_cv.py).
+
 ``--resume`` adds a run with a new seed (default: one more than the largest used) to an existing
 reference; without it an existing NAME is an error. The scene file, resolution and path-length settings
 must match the stored ones (the scene file's sha256 is compared). Ctrl-C saves what was rendered
@@ -69,6 +74,11 @@ def parse_args(argv=None):
     ap.add_argument("--seed", type=int, default=None, help="this run's seed (default 1 for a new reference, "
                     "else one more than the largest used)")
     ap.add_argument("--resolution", default=None, help="WxH (default: the scene's)")
+    win = ap.add_mutually_exclusive_group()
+    win.add_argument("--window", default=None, help="x0,y0,x1,y1: render this pixel window alone (a crop "
+                     "reference; pool it with the whole image's by metrics.pool_references)")
+    win.add_argument("--caustic-crop", action="store_true", help="the window is the scene's "
+                     "benchmark.caustic_crop at this resolution")
     ap.add_argument("--spp", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=None)
     ap.add_argument("--max-hours", type=float, default=None)
@@ -99,6 +109,16 @@ def main(argv=None):
     meta = {"scene": _rel(scene_path), "scene_sha256": R.scene_digest(scene_path),
             "resolution": [ds.width, ds.height], "max_segments": scene.max_segments, "rr_start": scene.rr_start,
             "method": "pt"}
+    if a.caustic_crop:
+        if scene.caustic_crop is None:
+            raise SystemExit(f"--caustic-crop: {scene_path} names no benchmark.caustic_crop")
+        meta["window"] = list(scene.caustic_crop_at((ds.width, ds.height)))
+    elif a.window:
+        from pyrender_pmc.integrators.path import check_window
+        try:
+            meta["window"] = list(check_window([int(v) for v in a.window.split(",")], ds.width, ds.height))
+        except ValueError:
+            raise SystemExit(f"--window {a.window!r}: expected four integers x0,y0,x1,y1")
     if stem.with_suffix(".npz").exists():
         if not a.resume:
             raise SystemExit(f"{stem.with_suffix('.npz')} exists: pass --resume to continue it (a new seed), "

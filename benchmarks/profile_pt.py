@@ -72,7 +72,8 @@ class Config:
         t0 = time.perf_counter()
         gsz = ((self.n + self.local - 1) // self.local * self.local,) if self.local else (self.n,)
         self.kernel(self.ctx.queue, gsz, (self.local,) if self.local else None, *self.ds.args(),
-                    np.uint32(seed), np.uint32(offset), np.int32(spp), *self.bufs)
+                    np.uint32(seed), np.uint32(offset), np.int32(spp),
+                    np.int32(0), np.int32(0), np.int32(self.ds.width), np.int32(self.ds.height), *self.bufs)
         self.ctx.queue.finish()
         return time.perf_counter() - t0
 

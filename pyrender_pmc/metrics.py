@@ -337,6 +337,50 @@ class Reference:
     meta: dict = field(default_factory=dict)
     path: str = ""
 
+    @property
+    def window(self):
+        """(x0, y0, x1, y1) of a crop reference (its arrays are that window), None for a whole image."""
+        w = self.meta.get("window")
+        return tuple(int(v) for v in w) if w is not None else None
+
+
+def pool_references(whole: Reference, crop: Reference) -> Reference:
+    """A whole-image reference with a crop reference of the same scene and resolution pooled into the
+    crop's window: per pixel there, mean = (N1 m1 + N2 m2) / (N1 + N2) and the variance of that mean from
+    the pooled sums of squares — exactly the estimator of one run of N1 + N2 samples (the two use disjoint
+    seeds, so their samples are independent). Elsewhere the whole image's values; ``spp`` stays the whole
+    image's, meta["pooled_window"] / ["pooled_window_spp"] record the rest."""
+    if crop.window is None or whole.window is not None:
+        raise PyrenderPMCError(f"pool_references: {crop.path} must be a crop reference (meta 'window') and "
+                               f"{whole.path} a whole-image one")
+    for k in ("scene_sha256", "resolution", "max_segments", "rr_start"):
+        if k in whole.meta and k in crop.meta and whole.meta[k] != crop.meta[k]:
+            raise PyrenderPMCError(f"pool_references: field '{k}' of {crop.path} is {crop.meta[k]!r}, "
+                                   f"{whole.path} has {whole.meta[k]!r}")
+    seeds_w = {r.get("seed") for r in whole.meta.get("runs", [])} | {whole.meta.get("seed")}
+    shared = seeds_w & {r.get("seed") for r in crop.meta.get("runs", [])} - {None}
+    if shared:
+        raise PyrenderPMCError(f"pool_references: {crop.path} and {whole.path} share seed(s) {sorted(shared)}: "
+                               "their samples are the same, not independent")
+    x0, y0, x1, y1 = crop.window
+    img, var = np.array(whole.image, np.float64), np.array(whole.variance, np.float64)
+    H, W = img.shape[:2]
+    if list(crop.meta.get("resolution", [W, H])) != [W, H] or not (x1 <= W and y1 <= H):
+        raise PyrenderPMCError(f"pool_references: {crop.path} is a window {crop.window} of a "
+                               f"{crop.meta.get('resolution')} image, {whole.path} is {W}x{H}")
+    n1, n2 = float(whole.spp), float(crop.spp)
+
+    def sums(m, v, n):
+        return n * m, n * (v * (n - 1) + m * m)
+    s1, q1 = sums(img[y0:y1, x0:x1], var[y0:y1, x0:x1], n1)
+    s2, q2 = sums(np.asarray(crop.image, np.float64), np.asarray(crop.variance, np.float64), n2)
+    n = n1 + n2
+    m = (s1 + s2) / n
+    img[y0:y1, x0:x1] = m
+    var[y0:y1, x0:x1] = np.maximum((q1 + q2) / n - m * m, 0.0) / (n - 1)
+    meta = dict(whole.meta, pooled_window=list(crop.window), pooled_window_spp=int(n), pooled_with=crop.path)
+    return Reference(img, var, whole.spp, meta, whole.path)
+
 
 def load_reference(path) -> Reference:
     """Load a stored reference: ``NAME.npz`` (+ ``NAME.json``) written by benchmarks/make_reference.py

@@ -11,6 +11,11 @@ Every run uses a **new seed** (never one already in the record: the same seed wo
 samples, which are then not independent); within a run the film is read back every chunk and its
 seed's sample index continues (``PathTracer(first_sample=...)``), so chunking changes nothing but the
 float32 rounding of the device film within one chunk.
+
+A reference may cover a pixel window alone (``meta["window"] = [x0, y0, x1, y1]``, make_reference.py
+``--window``/``--caustic-crop``): the caustic crop rendered to a far smaller error than the whole image
+can afford. Its samples are those a whole-image run of the same seed has there (PathTracer's window), so
+it must use seeds the whole-image reference has not used; ``metrics.pool_references`` pools the two.
 """
 from __future__ import annotations
 
@@ -26,6 +31,8 @@ import numpy as np
 from .errors import PyrenderPMCError
 
 FORMAT = "pyrender_pmc reference v1"
+# what two runs must share to be merged ("window": both of the whole image, or of the same crop)
+COMPATIBLE_KEYS = ("scene_sha256", "resolution", "max_segments", "rr_start", "window")
 
 
 @dataclass
@@ -50,6 +57,13 @@ class ReferenceState:
 
 
 def new_state(width: int, height: int, meta: dict) -> ReferenceState:
+    """An empty reference of a width x height image, or of the pixel window meta["window"] = [x0, y0, x1,
+    y1] of it alone (a crop reference: its arrays are the window's size; metrics.pool_references adds it
+    to a whole-image reference of the same scene)."""
+    if meta.get("window") is not None:
+        from .integrators.path import check_window
+        x0, y0, x1, y1 = check_window(meta["window"], width, height)
+        width, height = x1 - x0, y1 - y0
     z = np.zeros((height, width, 3), np.float64)
     m = dict(meta)
     m.setdefault("format", FORMAT)
@@ -61,8 +75,8 @@ def merge(a: ReferenceState, b: ReferenceState) -> ReferenceState:
     """Combine two independent references of the same scene and resolution (distinct seeds)."""
     if a.sum.shape != b.sum.shape:
         raise PyrenderPMCError(f"cannot merge references of different sizes {a.sum.shape} and {b.sum.shape}")
-    for k in ("scene_sha256", "resolution", "max_segments", "rr_start"):
-        if k in a.meta and k in b.meta and a.meta[k] != b.meta[k]:
+    for k in COMPATIBLE_KEYS:
+        if a.meta.get(k) != b.meta.get(k) and (k == "window" or (k in a.meta and k in b.meta)):
             raise PyrenderPMCError(f"cannot merge references: field '{k}' differs ({a.meta[k]!r} vs {b.meta[k]!r})")
     common = set(a.seeds()) & set(b.seeds())
     if common:
@@ -171,7 +185,7 @@ def scene_digest(path) -> str | None:
 
 def check_compatible(st: ReferenceState, meta: dict, label: str):
     """Raise unless a new run described by ``meta`` may be merged into the stored ``st``."""
-    for k in ("scene_sha256", "resolution", "max_segments", "rr_start"):
+    for k in COMPATIBLE_KEYS:
         if st.meta.get(k) != meta.get(k):
             raise PyrenderPMCError(f"{label}: field '{k}' of the stored reference is {st.meta.get(k)!r}, this "
                                    f"run has {meta.get(k)!r}: it is a different reference (use another --name, "
@@ -217,7 +231,7 @@ def render_run(st: ReferenceState, dscene, seed: int, spp=None, seconds=None, ch
         if targets_met():
             break
         k = chunk if spp is None else min(chunk, spp - done)
-        pt = PathTracer(dscene, seed=seed, first_sample=done)
+        pt = PathTracer(dscene, seed=seed, first_sample=done, window=st.meta.get("window"))
         pt.run(k)
         s, s2, nf, _rays = pt.read_moments()
         st.sum += s

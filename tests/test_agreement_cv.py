@@ -10,14 +10,18 @@ caustic-crop t with Welch-Satterthwaite dof and the reference's own variance inc
 on the box also the 4x4-block χ² (p > 1e-3). Beside it the chains alone (agreement.redistribution_agrees:
 E[D] = 0 whatever the seeds, whole image and crop).
 
-Sensitivity, asserted on the same images (agreement.cv_power): a 2 % global error on the box, 4 % on the
-dragon (GLOBAL_POWER: the dragon's eye seeds are heavy-tailed, its seed-only runs are the cost; the slow
-``/long`` configurations reach 2 %), and for the chains alone 2 % of the image on both. A planted 2 %
-deposit error (-D PMC_TEST_QUANTUM_SCALE) fails on both scenes. The caustic crop's stated sensitivity
-(CONFIGS, measured and asserted) is what the budget reaches, NOT the issues' 4 %: 10-15 % with the
-light-traced caustics pool, 20-45 % with eye-found caustics only (80 % for caustic-only E). In the crop the
-chains of rare, heavy caustic seeds carry energy across the crop's edge, so D's crop spread is 3-10 % of
-the crop per run; the slow ``/long`` box configurations show what minutes of budget reach.
+Sensitivity, asserted on the same images (agreement.cv_power): a 2 % global error on the box, on the dragon
+2 % with the variance+caustics pool and 4 % otherwise (GLOBAL_POWER; its eye seeds are heavy-tailed, the
+seed-only runs are the cost; the slow ``/long`` configurations reach 2 %), and for the chains alone 2 % of
+the image on both; a 4 % error confined to the scene's caustic crop (ISSUE_CROP) for every lens choice and
+regeneration mode on the box, and for the caustics pools (either lens) on the dragon; E itself 7 % on the
+box; the dragon's stratified pool (lens=new, E's eye-found caustic) 10 % in CI and 4 % in the slow run, its
+variance pool alone only slow. Two things made the crop affordable: the references' crop noise is no
+longer a floor — each scene's caustic crop has its own path-traced reference (make_reference.py
+--caustic-crop, 0.06 % on the box, 0.3 % on the dragon), pooled into the whole image's — and the crop is
+the scene's own benchmark crop (36 pixels on the box: D's crop spread per run, energy that chains carry
+across the crop's edge, is 4-8 % there against 6-21 % for the 10-pixel core used before). A planted 2 %
+deposit error (-D PMC_TEST_QUANTUM_SCALE) fails on both scenes.
 """
 from functools import lru_cache
 from pathlib import Path
@@ -31,14 +35,19 @@ from pyrender_pmc.scene.device import DeviceScene
 from pyrender_pmc.testing import agreement as A
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN = dict(population=256, mutations=8, S=12)   # tests/test_pmc.py's AGREE: chains live out their schedule
+# 12 outer iterations, 8 mutations per member per step (20 per chain with q = 0.4); the population holds a
+# pool's chains in a few steps (fewer, larger launches: 2.3x faster than 256 members, same estimator)
+RUN = dict(population=1024, mutations=8, S=12)
 
 SCENES = {
-    # resolution, caustic crop (rows, cols; the scene's benchmark crop scaled), reference
-    "box": ((32, 32), (29, 31, 20, 25), ROOT / "tests" / "references" / "cbox_pt_256",
-            ROOT / "scenes" / "cornell-box" / "cornell-box.json"),
-    "dragon": ((40, 30), (19, 27, 18, 30), ROOT / "benchmarks" / "references" / "dragon_160",
-               ROOT / "scenes" / "dragon" / "dragon.json"),
+    # resolution, reference, scene, crop reference (the scene's caustic crop alone, path traced with other
+    # seeds and pooled into the reference's crop, so that the reference's noise is not the crop statistic's
+    # floor: benchmarks/make_reference.py --caustic-crop). The crop: the scene's benchmark.caustic_crop at
+    # this resolution (rounded outward)
+    "box": ((32, 32), ROOT / "tests" / "references" / "cbox_pt_256", ROOT / "scenes" / "cornell-box" / "cornell-box.json",
+            ROOT / "tests" / "references" / "cbox_256_caustic_crop"),
+    "dragon": ((40, 30), ROOT / "benchmarks" / "references" / "dragon_160", ROOT / "scenes" / "dragon" / "dragon.json",
+               ROOT / "benchmarks" / "references" / "dragon_160_caustic_crop"),
 }
 
 # per pool: the render options, and the seed-only runs' overrides (more positions per run: fewer, cheaper
@@ -54,54 +63,50 @@ DRAGON_POOLS = {  # the dragon has 1200 pixels: the same shares per pixel
     "variance": dict(n_variance=1200), "caustics": dict(n_caustics=4096), "variance+caustics": dict(n_variance=1200),
 }
 
-# the global error every configuration of a scene must reject (asserted on the same images): on the dragon the
-# seed-only runs are the cost — its eye seeds are heavy-tailed (glass seen through glass, the light seen
-# through the dragon: 3 % per run at 192 positions per pixel), so 48 runs (about 50 s) reach 4 %; the chains
-# alone reach 2 % there too (redistribution_agrees), and the slow tests run the seeds to 2 %
+# the global error every configuration of a scene must reject unless it states another (asserted on the same
+# images). The dragon's eye seeds are heavy-tailed (glass seen through glass, the light seen through the
+# dragon: 2-5 % of the image per seed-only run), so its seed-only runs are the cost of its global error:
+# 40 runs reach 2 % with the variance+caustics pool (more eye positions per run), 4 % otherwise
 GLOBAL_POWER = {"box": 0.02, "dragon": 0.04}
+ISSUE_CROP = 0.04   # the caustic error the issues ask every configuration's test to see
 
-# configuration: (scene, pool, extra render options, K chain runs, J seed-only runs, stated crop power)
-# crop power: the smallest crop-only error (measured in steps of 1 %) the same images reject in both signs, measured
-# 2026-12-17 at these budgets and asserted (agreement.cv_power); NOT the issues' 4 % (module docstring)
+# configuration: (scene, pool, extra render options, K chain runs, J seed-only runs, stated crop error,
+# stated global error or None for GLOBAL_POWER). Errors: the smallest error confined to the crop (or of the
+# whole image) that the same images reject in both signs (agreement.cv_power), asserted. Measured
+# 2026-12-17 (2-core machine, the runs' time alone): box E 6 %; with the crop reference pooled every box
+# mode and lens choice 3-5 % at K = 40 — so K is set for 4 % where the issues ask it; dragon
+# variance+caustics 4 % and 2 % global at K = 20, J = 40 (also with lens=new: 3 %), caustics 3 %; the
+# dragon's stratified pool (E's eye-found caustic, lens=new) 8 % in the crop and 5 % globally at this
+# budget, its variance pool alone 40 % (one heavy caustic seed per few runs: slow only)
 CONFIGS = {
-    "box/E": ("box", "stratified", {}, 10, 12, 0.50),
+    "box/E": ("box", "stratified", {}, 32, 12, 0.08),
     "box/E/lens-only": ("box", "stratified", dict(perturbations=("lens",)), 6, 12, None),
     "box/E/caustic-only": ("box", "stratified", dict(perturbations=("caustic",)), 6, 12, None),
-    "box/E/all-paths": ("box", "stratified", dict(pt_classes=()), 12, 12, None),
-    "box/E/acceptance-rule": ("box", "stratified", dict(elimination="acceptance"), 6, 12, None),
     "box/E/preset-best": ("box", "stratified", dict(preset="best"), 6, 12, None),
     "box/E/n_uniform-2": ("box", "stratified", dict(n_uniform=2, S=6), 6, 12, None),
-    "box/lens-new": ("box", "stratified", dict(lens="new"), 10, 12, 0.25),
-    "box/variance": ("box", "variance", {}, 10, 12, 0.45),
-    "box/caustics": ("box", "caustics", {}, 16, 16, 0.15),
-    "box/variance+caustics": ("box", "variance+caustics", {}, 16, 16, 0.15),
-    "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 16, 16, 0.15),
-    "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 10, 48, 0.15),
-    "dragon/variance+caustics": ("dragon", "variance+caustics", {}, 10, 48, 0.15),
+    "box/lens-new": ("box", "stratified", dict(lens="new"), 80, 12, ISSUE_CROP),
+    "box/variance": ("box", "variance", {}, 80, 12, ISSUE_CROP),
+    "box/caustics": ("box", "caustics", {}, 48, 40, ISSUE_CROP),
+    "box/variance+caustics": ("box", "variance+caustics", {}, 32, 40, ISSUE_CROP),
+    "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 32, 40, ISSUE_CROP),
+    "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 16, 24, 0.10, 0.06),
+    "dragon/caustics": ("dragon", "caustics", {}, 16, 40, ISSUE_CROP),
+    "dragon/variance+caustics": ("dragon", "variance+caustics", {}, 24, 48, ISSUE_CROP, 0.02),
+    "dragon/variance+caustics/lens-new": ("dragon", "variance+caustics", dict(lens="new"), 24, 48, ISSUE_CROP, 0.02),
 }
-SLOW_CONFIGS = {   # the dragon's other two modes (their seed-only runs cost a minute each), balance weights
-    "dragon/variance": ("dragon", "variance", {}, 10, 48, None),
-    "dragon/caustics": ("dragon", "caustics", {}, 10, 48, None),
-    "dragon/variance+caustics/balance": ("dragon", "variance+caustics", dict(caustic_weights="balance"), 10, 48, None),
-    "box/variance+caustics/quantum": ("box", "variance+caustics", dict(r_mode="quantum", variance_cap=0), 6, 12, None),
+SLOW_CONFIGS = {
+    # two options of E (CI time: 20 s each)
+    "box/E/all-paths": ("box", "stratified", dict(pt_classes=()), 12, 12, None),
+    "box/E/acceptance-rule": ("box", "stratified", dict(elimination="acceptance"), 6, 12, None),
+    # the dragon's variance pool alone (its crop: one heavy eye-found caustic seed per few runs), balance weights
+    "dragon/variance": ("dragon", "variance", {}, 20, 48, None),
+    "dragon/variance+caustics/balance": ("dragon", "variance+caustics", dict(caustic_weights="balance"), 16, 48, ISSUE_CROP),
+    "box/variance+caustics/quantum": ("box", "variance+caustics", dict(r_mode="quantum", variance_cap=0), 16, 40, None),
+    # longer budgets: the dragon's stratified pool (E, lens=new) to 2 % global, the caustics pool's global error
+    "dragon/lens-new/long": ("dragon", "stratified", dict(lens="new"), 40, 256, ISSUE_CROP, 0.02),
+    "dragon/caustics/long": ("dragon", "caustics", {}, 20, 160, ISSUE_CROP, 0.02),
 }
-# long budgets (slow): the dragon's seeds to a 2 % global error, and the box's crop as far as a few minutes go
-# (7th field: the global error asserted instead of GLOBAL_POWER)
-SLOW_CONFIGS.update({
-    # measured 2026-12-17 (smallest crop error rejected, 5 % steps; run time alone on this 2-core machine):
-    # box caustics 5 % (157 s), variance+caustics 5 % (154 s); dragon: 2 % global for lens=new (216 s) and
-    # variance+caustics (254 s), crop 10 %; E and lens=new on the box 10 % (151 s, 186 s), lens=new on the
-    # dragon 10 % (187 s: the dragon reference's own crop noise, 0.76 %, is a third of the error there)
-    "box/caustics/long": ("box", "caustics", {}, 60, 100, 0.06),
-    "box/variance+caustics/long": ("box", "variance+caustics", {}, 40, 100, 0.06),
-    "dragon/lens-new/long": ("dragon", "stratified", dict(lens="new"), 10, 256, 0.15, 0.02),
-    "dragon/variance+caustics/long": ("dragon", "variance+caustics", {}, 10, 256, 0.12, 0.02),
-    # the caustic crop of E and +Lens (the stratified pool: crop seeds from stratified_seed_only_crop)
-    "box/E/crop": ("box", "stratified", {}, 100, 12, 0.12),
-    "box/lens-new/crop": ("box", "stratified", dict(lens="new"), 150, 12, 0.12),
-    "dragon/lens-new/crop": ("dragon", "stratified", dict(lens="new"), 40, 48, 0.12),
-})
-CROP_J2 = {"dragon/lens-new/crop": 400}   # crop seed-only runs, where more than CROP_SEEDS
+CROP_J2 = {"dragon/lens-new/long": 400}   # crop seed-only runs, where more than CROP_SEEDS
 for _mode in ("variance", "caustics", "variance+caustics"):
     for _w in ("constant", "balance", "paper"):
         for _r in ("quantum", "count"):
@@ -111,12 +116,15 @@ ALL = {**CONFIGS, **SLOW_CONFIGS}
 
 @lru_cache(maxsize=None)
 def scene(name):
-    res, crop, ref_path, scene_path = SCENES[name]
+    res, ref_path, scene_path, crop_ref_path = SCENES[name]
     W, H = res
-    ref = metrics.load_reference(ref_path)
+    ref = metrics.pool_references(metrics.load_reference(ref_path), metrics.load_reference(crop_ref_path))
+    sc = pp.load_scene(scene_path)
+    x0, y0, x1, y1 = sc.caustic_crop_at(res)
+    crop = (y0, y1, x0, x1)
     f = ref.image.shape[0] // H
     img, var = metrics.box_filter(ref.image, f), metrics.box_filter(ref.variance, f) / f ** 2
-    return DeviceScene(pp.load_scene(scene_path), pp.get_context(), resolution=res), img, var, crop
+    return DeviceScene(sc, pp.get_context(), resolution=res), img, var, crop
 
 
 def pool_options(scene_name, pool):
@@ -139,26 +147,31 @@ def seed_only(scene_name, pool, J, seed_opts=()):
     return A.cv_runs(ds, {**RUN, **opts, **dict(seed_opts)}, [], range(900, 900 + J), q).seed_only
 
 
-# the stratified pool's crop: seed-only runs of the crop's pixels alone (agreement.stratified_seed_only_crop:
-# 6x more precision per second than whole seed-only runs on the dragon, 40x on the box), positions per pixel
-CROP_SEEDS = {"box": (4096, 40), "dragon": (1024, 40)}
+# the pixel pools' crop (stratified, variance): seed-only runs of the crop's pixels alone
+# (agreement.pixel_pool_seed_only_crop: the pool planned for the whole image, only the crop's positions
+# traced), with the pool scaled up by a factor: positions per pixel n_uniform = CROP_SCALE, n_variance
+# scaled alike; and the number of such runs
+CROP_SEEDS = {"box": (4096, 20), "dragon": (1024, 40)}
 
 
 @lru_cache(maxsize=None)
-def seed_only_crop(scene_name, J2, seed_opts=()):
+def seed_only_crop(scene_name, pool, J2, seed_opts=()):
     ds, _, _, crop = scene(scene_name)
     n, _ = CROP_SEEDS[scene_name]
-    return A.stratified_seed_only_crop(ds, {**RUN, **dict(seed_opts)}, crop, n, range(5000, 5000 + J2))
+    opts, _ = pool_options(scene_name, pool)
+    opts = {**opts, "n_uniform": n, **({"n_variance": opts["n_variance"] * n} if "n_variance" in opts else {})}
+    return A.pixel_pool_seed_only_crop(ds, {**RUN, **opts, **dict(seed_opts)}, crop, range(5000, 5000 + J2))
 
 
-def config_runs(name, defines=None):
-    sc, pool, extra, K, J = ALL[name][:5]
+def config_runs(name, defines=None, K=None):
+    sc, pool, extra, K0, J = ALL[name][:5]
+    K = K0 if K is None else K
     ds = scene(sc)[0]
     opts, _ = pool_options(sc, pool)
     r = A.cv_runs(ds, {**RUN, **opts, **extra}, range(200, 200 + K), [], defines=defines)
     seed_opts = tuple(sorted((k, v) for k, v in extra.items() if k in SEED_KEYS))
     J2 = CROP_J2.get(name, CROP_SEEDS[sc][1])
-    crop_q = seed_only_crop(sc, J2, seed_opts) if pool == "stratified" else None
+    crop_q = seed_only_crop(sc, pool, J2, seed_opts) if pool in ("stratified", "variance") else None
     return A.CVRuns(r.images, r.seed_images, seed_only(sc, pool, J, seed_opts), crop_q)
 
 
@@ -197,7 +210,7 @@ def assert_agrees(name, runs):
     print(name, {k: (round(v, 4) if isinstance(v, float) else v) for k, v in s.items()},
           "smallest crop error seen:", smallest_crop_error(runs, ref, var, crop))
     assert ok, s
-    g = ALL[name][6] if len(ALL[name]) > 6 else GLOBAL_POWER[sc]
+    g = ALL[name][6] if len(ALL[name]) > 6 and ALL[name][6] is not None else GLOBAL_POWER[sc]
     assert A.cv_power(runs, ref, var, 1 - g) and A.cv_power(runs, ref, var, 1 + g), f"{g:.0%} global error not seen"
     if c is not None:
         assert A.cv_power(runs, ref, var, 1 - c, crop) and A.cv_power(runs, ref, var, 1 + c, crop), \
@@ -233,7 +246,7 @@ def test_planted_global_error_fails(name, define):
     """Every deposit 2 % too large (the kernel's planted defect): rejected — on the box by the control-variate
     statistic, on the dragon by the chains-alone one (its seed-only runs see 4 %; the chains' share of the
     dragon's image is redistributed, so D moves by the full 2 % of it there)."""
-    runs = config_runs(name, defines={define: "1.02f"})
+    runs = config_runs(name, defines={define: "1.02f"}, K=12)
     ok, s = check(name, runs)
     ok_d, sd = A.redistribution_agrees(runs, scene(ALL[name][0])[1], scene(ALL[name][0])[3])
     print(name, define, s, sd)

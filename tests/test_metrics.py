@@ -289,6 +289,52 @@ def test_reference_seed_and_scene_checks(tiny_cbox, tmp_path):
         M.load_reference(tmp_path / "nothing.exr")
 
 
+def test_crop_reference_is_the_whole_images_crop_and_pools(tiny_cbox, tmp_path):
+    """A window reference renders exactly the samples a whole-image run of the same seed has there (the
+    stream is keyed by the pixel's index in the whole image), in any chunking; pool_references gives the
+    estimator of the pooled samples in the window and the whole image's values elsewhere; a window that is
+    not inside the image, shared seeds, or a different scene are errors."""
+    ds = tiny_cbox
+    win = [3, 5, 11, 9]
+    meta = {"scene": "cbox", "resolution": [16, 16], "window": win}
+    c = R.render_run(R.new_state(16, 16, meta), ds, 4, spp=6, chunk=4)        # chunks of 4 + 2
+    assert c.sum.shape == (4, 8, 3)
+    w = _run(ds, 4, 6, 6)
+    assert np.allclose(c.sum, w.sum[5:9, 3:11], rtol=1e-5, atol=1e-6)
+    assert np.allclose(c.sum2, w.sum2[5:9, 3:11], rtol=1e-5, atol=1e-6)
+    with pytest.raises(PyrenderPMCError, match="different sizes"):
+        R.merge(c, _run(ds, 5, 2, 2))                                          # a crop and a whole image
+    other = R.render_run(R.new_state(16, 16, {**meta, "window": [4, 5, 12, 9]}), ds, 5, spp=2)
+    with pytest.raises(PyrenderPMCError, match="'window'"):
+        R.merge(c, other)                                                      # two crops, other windows
+    R.write_state(tmp_path / "crop", c)
+    crop = M.load_reference(tmp_path / "crop")
+    assert crop.window == tuple(win) and crop.image.shape == (4, 8, 3)
+    a = _run(ds, 1, 10, 10)
+    R.write_state(tmp_path / "whole", a)
+    whole = M.load_reference(tmp_path / "whole")
+    assert whole.window is None
+    p = M.pool_references(whole, crop)
+    # the pooled window equals one reference of both runs' samples (the merge of the two states there)
+    both = R.ReferenceState(a.sum[5:9, 3:11] + c.sum, a.sum2[5:9, 3:11] + c.sum2, 16, 0, {})
+    assert np.allclose(p.image[5:9, 3:11], both.mean(), rtol=1e-12, atol=0)
+    assert np.allclose(p.variance[5:9, 3:11], both.variance(), rtol=1e-9, atol=1e-15)
+    outside = np.ones((16, 16), bool)
+    outside[5:9, 3:11] = False
+    assert np.array_equal(p.image[outside], whole.image[outside])
+    assert np.array_equal(p.variance[outside], whole.variance[outside])
+    assert p.meta["pooled_window_spp"] == 16 and p.spp == 10
+    with pytest.raises(PyrenderPMCError, match="share seed"):
+        M.pool_references(M.Reference(whole.image, whole.variance, 10, {"runs": [{"seed": 4}]}), crop)
+    with pytest.raises(PyrenderPMCError, match="must be a crop reference"):
+        M.pool_references(whole, whole)
+    with pytest.raises(PyrenderPMCError, match="'scene_sha256'"):
+        M.pool_references(M.Reference(whole.image, whole.variance, 10, {"scene_sha256": "x"}),
+                          M.Reference(crop.image, crop.variance, 6, {**crop.meta, "scene_sha256": "y"}))
+    with pytest.raises(PyrenderPMCError, match="not a non-empty rectangle"):
+        R.new_state(16, 16, {**meta, "window": [3, 5, 17, 9]})
+
+
 def test_load_reference_exr_pair():
     """The stored test reference (tests/make_reference.py's EXR pair) loads too."""
     from pathlib import Path

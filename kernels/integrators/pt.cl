@@ -20,16 +20,23 @@
 #endif
 
 __kernel void pt_render(SCENE_PARAMS, uint seed, uint sample_offset, int spp,
+                        int win_x0, int win_y0, int win_w, int win_h,
                         __global float4 *film_sum, __global float4 *film_sum2, __global uint *ray_count) {
     SceneData s = scene_bind(SCENE_ARGS);
     int width = camera->width, height = camera->height;
-    int pix = get_global_id(0);
-    if (pix >= width * height) return;
-    int px = pix % width, py = pix / width;
+    /* one work-item per pixel of the window [win_x0, win_x0 + win_w) x [win_y0, win_y0 + win_h) (the whole
+     * image, or a crop: a reference of the caustic alone); the film holds the window's pixels, row-major.
+     * The random stream is indexed by the pixel's index in the whole image, so a window renders exactly
+     * the samples the whole image would have there */
+    int i = get_global_id(0);
+    if (i >= win_w * win_h) return;
+    int px = win_x0 + i % win_w, py = win_y0 + i / win_w;
+    if (px < 0 || py < 0 || px >= width || py >= height) return;
+    int pix = py * width + px;
     ulong npix = (ulong)width * (ulong)height;
     /* accumulate in sample order starting from the stored sums, so the float summation order (and
      * therefore the image, bitwise) does not depend on how samples are batched into launches */
-    float4 sum = film_sum[pix], sum2 = film_sum2[pix];
+    float4 sum = film_sum[i], sum2 = film_sum2[i];
     uint rays = 0;
     for (int k = 0; k < spp; ++k) {
         ulong path_id = (ulong)pix + npix * (ulong)(sample_offset + (uint)k);
@@ -40,9 +47,9 @@ __kernel void pt_render(SCENE_PARAMS, uint seed, uint sample_offset, int spp,
         sum.xyz += Lk;
         sum2.xyz += Lk * Lk;
     }
-    film_sum[pix] = sum;
-    film_sum2[pix] = sum2;
+    film_sum[i] = sum;
+    film_sum2[i] = sum2;
 #if PT_COUNT_RAYS
-    ray_count[pix] += rays;
+    ray_count[i] += rays;
 #endif
 }

@@ -239,12 +239,17 @@ def redistribution_agrees(runs: CVRuns, ref, crop=None, shift=0.0):
     return all(s[f"t_{k}"] is None or abs(s[f"t_{k}"]) < t_max for k in ("whole", "crop")), s
 
 
-def stratified_seed_only_crop(dscene, options: dict, crop, n_per_pixel: int, seeds) -> np.ndarray:
-    """Seed-only estimates of the crop alone for the stratified pool (E, lens choices): per seed, n_per_pixel
-    stratified positions in each crop pixel, paid f R plus the split classes, averaged; returns the crop's
-    mean luminance per seed (len(seeds),). The stratified pool's estimate of a pixel depends on that pixel's
-    positions only, so this has the crop's expectation of the full pool's seed image at a fraction of the
-    cost (the crop's eye-found caustics need millions of paths)."""
+def pixel_pool_seed_only_crop(dscene, options: dict, crop, seeds) -> np.ndarray:
+    """Seed-only estimates of the crop alone for a pixel pool (the stratified pool of E and the lens choices,
+    or the perceptual-variance pool): per seed, the pool plans its positions and weights R for the whole
+    image exactly as in a render's first iteration (``Pool.plan``: from the energy pre-pass's tracking
+    image), the positions outside the crop are dropped, the rest traced and paid f R plus the split
+    classes; returns the crop's mean luminance per seed (len(seeds),), normalised by n_uniform as the
+    image is. A pixel pool's estimate of a pixel depends on that pixel's positions and R only, and the sum
+    of R over a pixel's positions is n_uniform for every plan (so for the plan of any iteration), so this has
+    the crop's expectation of the pool's seed image — at a fraction of the cost (the crop's eye-found
+    caustics need millions of paths). ``options`` may scale the pool (n_uniform, n_variance) up: its
+    expectation does not depend on the pool's size."""
     from ..integrators.pmc import PMCERE, PMCSettings
     from ..integrators.pmc import constants as K
     from ..integrators.pmc.pools.base import pixel_seed_batch
@@ -253,14 +258,18 @@ def stratified_seed_only_crop(dscene, options: dict, crop, n_per_pixel: int, see
     out = []
     for s in seeds:
         p = PMCERE(dscene, PMCSettings.from_options(dict(options)), seed=int(s))
-        if p.set.regeneration != "stratified":
-            raise ValueError("stratified_seed_only_crop: the stratified pool only")
+        if len(p.pools) != 1 or p.pools[0].pool_id != K.POOL_PIXEL or not hasattr(p.pools[0], "plan"):
+            raise ValueError(f"pixel_pool_seed_only_crop: one pixel pool only, not {[q.name for q in p.pools]}")
+        pool = p.pools[0]
         p.estimate_mean_energy()
-        counts = np.zeros((p.height, p.width), np.int64)
-        counts[y0:y1, x0:x1] = int(n_per_pixel)
-        pos = stratified_positions(p.rng, p.width, p.height, counts)
-        b = pixel_seed_batch(p, K.POOL_PIXEL, pos, np.ones(pos.shape[0], np.float32))
+        counts, Rpix = pool.plan(p.rng, p.population.tracking(), (p.height, p.width))
+        inside = np.zeros((p.height, p.width), bool)
+        inside[y0:y1, x0:x1] = True
+        counts = np.where(inside, counts, 0)
+        pos = stratified_positions(p.rng, p.width, p.height, counts.ravel())
+        R = np.asarray(Rpix, np.float64)[np.floor(pos[:, 1]).astype(np.int64), np.floor(pos[:, 0]).astype(np.int64)]
+        b = pixel_seed_batch(p, K.POOL_PIXEL, pos, R.astype(np.float32))
         img = np.zeros((p.height, p.width, 3))
         p._splat(img, b.positions, b.paid_energy())
-        out.append(lum(img[y0:y1, x0:x1] / n_per_pixel).mean())
+        out.append(lum(img[y0:y1, x0:x1] / pool.n_uniform).mean())
     return np.array(out)

@@ -48,6 +48,10 @@ class StratifiedPixelPool(Pool):
         self.n_uniform = int(n_uniform)
         self.drawn = 0
 
+    def plan(self, rng, track, shape):
+        """(counts, R) per pixel: n_uniform positions everywhere, R = 1 (the variance pool's interface)."""
+        return np.full(shape, self.n_uniform, np.int64), np.ones(shape)
+
     def draw(self, s, driver):
         W, H = driver.width, driver.height
         pos = stratified_positions(driver.rng, W, H, np.full(W * H, self.n_uniform))
