@@ -14,14 +14,15 @@ Sensitivity, asserted on the same images (agreement.cv_power): a 2 % global erro
 2 % with the variance+caustics pool and 4 % otherwise (GLOBAL_POWER; its eye seeds are heavy-tailed, the
 seed-only runs are the cost; the slow ``/long`` configurations reach 2 %), and for the chains alone 2 % of
 the image on both; a 4 % error confined to the scene's caustic crop (ISSUE_CROP) for every lens choice and
-regeneration mode on the box, and for the caustics pools (either lens) on the dragon; E itself 7 % on the
+regeneration mode on the box, and for the caustics pools (either lens) on the dragon; E itself 8 % on the
 box; the dragon's stratified pool (lens=new, E's eye-found caustic) 10 % in CI and 4 % in the slow run, its
 variance pool alone only slow. Two things made the crop affordable: the references' crop noise is no
 longer a floor — each scene's caustic crop has its own path-traced reference (make_reference.py
 --caustic-crop, 0.06 % on the box, 0.3 % on the dragon), pooled into the whole image's — and the crop is
 the scene's own benchmark crop (36 pixels on the box: D's crop spread per run, energy that chains carry
 across the crop's edge, is 4-8 % there against 6-21 % for the 10-pixel core used before). A planted 2 %
-deposit error (-D PMC_TEST_QUANTUM_SCALE) fails on both scenes.
+deposit error (-D PMC_TEST_QUANTUM_SCALE) fails on both scenes, and a planted 6 % error of the caustic
+chains' deposits alone (-D PMC_TEST_CAUSTIC_QUANTUM_SCALE, 3.3 % of the crop) fails in the box's crop.
 """
 from functools import lru_cache
 from pathlib import Path
@@ -62,6 +63,9 @@ POOLS = {
 DRAGON_POOLS = {  # the dragon has 1200 pixels: the same shares per pixel
     "variance": dict(n_variance=1200), "caustics": dict(n_caustics=4096), "variance+caustics": dict(n_variance=1200),
 }
+# the dragon's seed-only runs of the caustics pool: more eye positions per run (its heavy-tailed eye seeds
+# decide the global error: 4.6 % of the image per run at 4 per pixel)
+DRAGON_SEED_ONLY = {"caustics": dict(n_uniform=16)}
 
 # the global error every configuration of a scene must reject unless it states another (asserted on the same
 # images). The dragon's eye seeds are heavy-tailed (glass seen through glass, the light seen through the
@@ -90,7 +94,7 @@ CONFIGS = {
     "box/variance+caustics": ("box", "variance+caustics", {}, 32, 40, ISSUE_CROP),
     "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 32, 40, ISSUE_CROP),
     "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 16, 24, 0.10, 0.06),
-    "dragon/caustics": ("dragon", "caustics", {}, 16, 40, ISSUE_CROP),
+    "dragon/caustics": ("dragon", "caustics", {}, 16, 40, ISSUE_CROP, 0.02),
     "dragon/variance+caustics": ("dragon", "variance+caustics", {}, 24, 48, ISSUE_CROP, 0.02),
     "dragon/variance+caustics/lens-new": ("dragon", "variance+caustics", dict(lens="new"), 24, 48, ISSUE_CROP, 0.02),
 }
@@ -102,9 +106,8 @@ SLOW_CONFIGS = {
     "dragon/variance": ("dragon", "variance", {}, 20, 48, None),
     "dragon/variance+caustics/balance": ("dragon", "variance+caustics", dict(caustic_weights="balance"), 16, 48, ISSUE_CROP),
     "box/variance+caustics/quantum": ("box", "variance+caustics", dict(r_mode="quantum", variance_cap=0), 16, 40, None),
-    # longer budgets: the dragon's stratified pool (E, lens=new) to 2 % global, the caustics pool's global error
+    # a longer budget: the dragon's stratified pool (E's and lens=new's eye-found caustic) to 2 % global, 4 % crop
     "dragon/lens-new/long": ("dragon", "stratified", dict(lens="new"), 40, 256, ISSUE_CROP, 0.02),
-    "dragon/caustics/long": ("dragon", "caustics", {}, 20, 160, ISSUE_CROP, 0.02),
 }
 CROP_J2 = {"dragon/lens-new/long": 400}   # crop seed-only runs, where more than CROP_SEEDS
 for _mode in ("variance", "caustics", "variance+caustics"):
@@ -129,7 +132,8 @@ def scene(name):
 
 def pool_options(scene_name, pool):
     opts, q = POOLS[pool]
-    opts = {**opts, **(DRAGON_POOLS.get(pool, {}) if scene_name == "dragon" else {})}
+    if scene_name == "dragon":
+        opts, q = {**opts, **DRAGON_POOLS.get(pool, {})}, {**q, **DRAGON_SEED_ONLY.get(pool, {})}
     return opts, q
 
 
@@ -253,6 +257,22 @@ def test_planted_global_error_fails(name, define):
     assert not (ok and ok_d)
     if ALL[name][0] == "box":
         assert not ok
+
+
+def test_planted_caustic_error_fails_in_the_crop():
+    """Every deposit of a caustic-class chain 6 % too large (-D PMC_TEST_CAUSTIC_QUANTUM_SCALE), the
+    rest exact: the box's caustic crop moves by about 3.3 % (measured: crop t 6.9 against 1.6 unplanted at
+    rse 0.63 %; caustic paths carry about half of the crop) — rejected by the crop t of the control variate
+    and of the chains alone, with the configuration's own budget (a real defect below the stated 4 %)."""
+    name = "box/variance+caustics"
+    runs = config_runs(name, defines={"PMC_TEST_CAUSTIC_QUANTUM_SCALE": "1.06f"})
+    _, ref, var, crop = scene("box")
+    ok, s = check(name, runs)
+    ok_d, sd = A.redistribution_agrees(runs, ref, crop)
+    print(name, "caustic quantum x1.06", s, sd)
+    from scipy import stats
+    assert not ok and abs(s["t_crop"]) > stats.t.isf(A.CV_T_ALPHA, s["dof_crop"])
+    assert not ok_d
 
 
 @pytest.mark.parametrize("pool", ["stratified", "variance+caustics"])

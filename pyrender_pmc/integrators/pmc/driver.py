@@ -225,38 +225,52 @@ class PMCERE:
         free = np.nonzero(m["alive"] == 0)[0]
         fill_slots, fill_seeds = [], []
         k = 0
-        while k < free.size:
-            if self.pending:
-                entry = self.pending[0]
-                take = min(entry[1], free.size - k)
-                fill_slots.append(free[k:k + take])
-                fill_seeds.append(np.full(take, entry[0]))
-                k += take
-                entry[1] -= take
-                if entry[1] == 0:
-                    self.pending.popleft()
-            elif new_seeds and self.cursor < self.order.size:
-                si = int(self.order[self.cursor])
-                self.cursor += 1
-                self.seed_state[si] = 1
-                self.stats["seeds_started"] += 1
-                self.stats["energy_seeded"] += float(self.seed_energy[si])
-                if self.seed_nc[si] > 0:
-                    self.pending.append([si, int(self.seed_nc[si])])
-                    self.stats["chains"] += int(self.seed_nc[si])
-            else:
-                break
+        # chains of seeds already started first (FIFO), then new seeds in their start order, each with all
+        # its chains (the part that does not fit waits at the head of the FIFO)
+        while k < free.size and self.pending:
+            entry = self.pending[0]
+            take = min(entry[1], free.size - k)
+            fill_slots.append(free[k:k + take])
+            fill_seeds.append(np.full(take, entry[0]))
+            k += take
+            entry[1] -= take
+            if entry[1] == 0:
+                self.pending.popleft()
+        if k < free.size and new_seeds and self.cursor < self.order.size:
+            # vectorised over seeds: seeds start in order until their chains fill the free slots (a seed
+            # without chains is started where it stands in the order)
+            room = free.size - k
+            nxt = self.order[self.cursor:]
+            nc = self.seed_nc[nxt]
+            cum = np.cumsum(nc)
+            j = int(np.searchsorted(cum, room, side="left"))   # first seed whose chains reach the room
+            n_start = min(j + 1, nxt.size)
+            started = nxt[:n_start]
+            self.cursor += n_start
+            self.seed_state[started] = 1
+            self.stats["seeds_started"] += int(n_start)
+            self.stats["energy_seeded"] += float(self.seed_energy[started].sum())
+            self.stats["chains"] += int(nc[:n_start].sum())
+            chain_seeds = np.repeat(started, nc[:n_start])
+            take = min(room, chain_seeds.size)
+            fill_slots.append(free[k:k + take])
+            fill_seeds.append(chain_seeds[:take])
+            k += take
+            if chain_seeds.size > take:          # the last started seed's chains that did not fit
+                self.pending.append([int(started[-1]), int(chain_seeds.size - take)])
         if fill_slots:
             slots = np.concatenate(fill_slots)
-            seeds = np.concatenate(fill_seeds)
-            for bi in np.unique(self.seed_batch[seeds]):
-                sel = self.seed_batch[seeds] == bi
+            seeds = np.concatenate(fill_seeds).astype(np.int64)
+            want = np.empty(seeds.size, np.float64)
+            sb = self.seed_batch[seeds]
+            for bi in np.unique(sb):
+                sel = sb == bi
                 b = self.batches[bi]
                 loc = self.seed_local[seeds[sel]]
                 R_dep = b.R[loc] if self.set.r_mode == "quantum" else np.ones(loc.size)
                 b.record(loc, slots[sel], R_dep)
+                want[sel] = b.W[loc]
             h = self.population.headers()[slots]
-            want = np.array([self.batches[self.seed_batch[s]].W[self.seed_local[s]] for s in seeds])
             if not np.allclose(h["energy"], want, rtol=1e-4, atol=0) or np.any(h["n_vertices"] <= 0):
                 raise PyrenderPMCError("PMC seed re-trace differs from its energy pass (non-deterministic "
                                        "kernel on this device?)")
