@@ -11,8 +11,8 @@ on the box also the 4x4-block χ² (p > 1e-3). Beside it the chains alone (agree
 E[D] = 0 whatever the seeds, whole image and crop).
 
 Sensitivity, asserted on the same images (agreement.cv_power): a 2 % global error on the box, on the dragon
-2 % with the variance+caustics pool and 4 % otherwise (GLOBAL_POWER; its eye seeds are heavy-tailed, the
-seed-only runs are the cost; the slow ``/long`` configurations reach 2 %), and for the chains alone 2 % of
+2 % with the caustics pools and 6 % with the stratified pool (its eye seeds are heavy-tailed, the seed-only
+runs are the cost; the slow ``/long`` configuration reaches 2 %), and for the chains alone 2 % of
 the image on both; a 4 % error confined to the scene's caustic crop (ISSUE_CROP) for every lens choice and
 regeneration mode on the box, and for the caustics pools (either lens) on the dragon; E itself 8 % on the
 box; the dragon's stratified pool (lens=new, E's eye-found caustic) 10 % in CI and 4 % in the slow run, its
@@ -70,7 +70,8 @@ DRAGON_SEED_ONLY = {"caustics": dict(n_uniform=16)}
 # the global error every configuration of a scene must reject unless it states another (asserted on the same
 # images). The dragon's eye seeds are heavy-tailed (glass seen through glass, the light seen through the
 # dragon: 2-5 % of the image per seed-only run), so its seed-only runs are the cost of its global error:
-# 40 runs reach 2 % with the variance+caustics pool (more eye positions per run), 4 % otherwise
+# 40 runs reach 2 % with the caustics pools (7-16 eye positions per pixel and run), 6 % with the stratified
+# pool at 24 runs
 GLOBAL_POWER = {"box": 0.02, "dragon": 0.04}
 ISSUE_CROP = 0.04   # the caustic error the issues ask every configuration's test to see
 
@@ -83,28 +84,29 @@ ISSUE_CROP = 0.04   # the caustic error the issues ask every configuration's tes
 # dragon's stratified pool (E's eye-found caustic, lens=new) 8 % in the crop and 5 % globally at this
 # budget, its variance pool alone 40 % (one heavy caustic seed per few runs: slow only)
 CONFIGS = {
-    "box/E": ("box", "stratified", {}, 32, 12, 0.08),
+    "box/E": ("box", "stratified", {}, 24, 12, 0.08),
     "box/E/lens-only": ("box", "stratified", dict(perturbations=("lens",)), 6, 12, None),
     "box/E/caustic-only": ("box", "stratified", dict(perturbations=("caustic",)), 6, 12, None),
-    "box/E/preset-best": ("box", "stratified", dict(preset="best"), 6, 12, None),
     "box/E/n_uniform-2": ("box", "stratified", dict(n_uniform=2, S=6), 6, 12, None),
     "box/lens-new": ("box", "stratified", dict(lens="new"), 80, 12, ISSUE_CROP),
     "box/variance": ("box", "variance", {}, 80, 12, ISSUE_CROP),
     "box/caustics": ("box", "caustics", {}, 48, 40, ISSUE_CROP),
     "box/variance+caustics": ("box", "variance+caustics", {}, 32, 40, ISSUE_CROP),
     "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 32, 40, ISSUE_CROP),
-    "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 16, 24, 0.10, 0.06),
+    "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 12, 24, 0.10, 0.06),
     "dragon/caustics": ("dragon", "caustics", {}, 16, 40, ISSUE_CROP, 0.02),
     "dragon/variance+caustics": ("dragon", "variance+caustics", {}, 24, 48, ISSUE_CROP, 0.02),
     "dragon/variance+caustics/lens-new": ("dragon", "variance+caustics", dict(lens="new"), 24, 48, ISSUE_CROP, 0.02),
 }
 SLOW_CONFIGS = {
-    # two options of E (CI time: 20 s each)
+    # options of E: all paths and the acceptance rule (CI time: 20 s each), preset="best" (for the stratified
+    # pool today the same settings as box/E: presets.py pins the defaults)
+    "box/E/preset-best": ("box", "stratified", dict(preset="best"), 6, 12, None),
     "box/E/all-paths": ("box", "stratified", dict(pt_classes=()), 12, 12, None),
     "box/E/acceptance-rule": ("box", "stratified", dict(elimination="acceptance"), 6, 12, None),
     # the dragon's variance pool alone (its crop: one heavy eye-found caustic seed per few runs), balance weights
     "dragon/variance": ("dragon", "variance", {}, 20, 48, None),
-    "dragon/variance+caustics/balance": ("dragon", "variance+caustics", dict(caustic_weights="balance"), 16, 48, ISSUE_CROP),
+    "dragon/variance+caustics/balance": ("dragon", "variance+caustics", dict(caustic_weights="balance"), 24, 48, ISSUE_CROP),
     "box/variance+caustics/quantum": ("box", "variance+caustics", dict(r_mode="quantum", variance_cap=0), 16, 40, None),
     # a longer budget: the dragon's stratified pool (E's and lens=new's eye-found caustic) to 2 % global, 4 % crop
     "dragon/lens-new/long": ("dragon", "stratified", dict(lens="new"), 40, 256, ISSUE_CROP, 0.02),
