@@ -353,7 +353,8 @@ def pool_references(whole: Reference, crop: Reference) -> Reference:
     if crop.window is None or whole.window is not None:
         raise PyrenderPMCError(f"pool_references: {crop.path} must be a crop reference (meta 'window') and "
                                f"{whole.path} a whole-image one")
-    for k in ("scene_sha256", "resolution", "max_segments", "rr_start"):
+    from .reference import COMPATIBLE_KEYS
+    for k in (k for k in COMPATIBLE_KEYS if k != "window"):   # the window is what differs
         if k in whole.meta and k in crop.meta and whole.meta[k] != crop.meta[k]:
             raise PyrenderPMCError(f"pool_references: field '{k}' of {crop.path} is {crop.meta[k]!r}, "
                                    f"{whole.path} has {whole.meta[k]!r}")
