@@ -39,7 +39,7 @@ def test_energy_deposited_equals_energy_seeded(cbox):
     assert abs(z) < 4.0, f"deposited - seeded = {diff.sum():.3f} (z = {z:.2f})"
     assert np.isclose(rec[:, 1].sum(), p.stats["energy_deposited"], rtol=1e-4)
     # and the splat film holds exactly what was deposited (luminance) plus the path-traced split classes
-    img = p.image() * (p.iterations * p.set.n_uniform)
+    img = p.image() * (p.iterations * p.settings.n_uniform)
     assert np.isclose(lum(img).sum(), rec[:, 1].sum() + p.stats["energy_split"], rtol=2e-3)
 
 

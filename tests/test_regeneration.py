@@ -248,7 +248,7 @@ def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
     _assert_seed_measure_agrees(imgs, cbox_ref[1])
     if "caustics" in mode:
         st = d.pools[-1].stats()
-        assert st["light_paths"] == 40 * d.set.n_caustics and 0 < st["seeds_kept"] <= st["candidates"]
+        assert st["light_paths"] == 40 * d.settings.n_caustics and 0 < st["seeds_kept"] <= st["candidates"]
         if weights == "paper":
             assert d.w_E == d.w_L and d.light_scale > 1
         elif weights == "balance":
@@ -263,7 +263,7 @@ def test_seed_measure_with_a_variance_cap_equals_the_image(cbox_ref, cbox_ds32):
     seed measure: the cap changes where positions go, never the weights' sum per pixel."""
     imgs, d = seed_measure_images(cbox_ds32, "variance", 40, variance_cap=1)
     _assert_seed_measure_agrees(imgs, cbox_ref[1])
-    assert d.pools[0].stats()["max_positions_per_pixel"] <= 2 * d.set.n_uniform
+    assert d.pools[0].stats()["max_positions_per_pixel"] <= 2 * d.settings.n_uniform
 
 
 @pytest.mark.parametrize("weights", ["constant", "balance"])

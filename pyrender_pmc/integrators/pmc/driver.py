@@ -41,7 +41,7 @@ class PMCERE:
     PLANTED_WEIGHT_ERROR = 0.0
 
     def __init__(self, dscene, settings: PMCSettings, seed: int = 0, defines=None, pools=None):
-        self.set = settings.validate()
+        self.settings = settings.validate()
         self.ds = dscene
         self.seed = int(seed)
         if not 0 <= self.seed < 2 ** 32:
@@ -137,13 +137,13 @@ class PMCERE:
     def estimate_mean_energy(self):
         t0 = time.perf_counter()
         self.E_mean = estimate_mean_energy(self)
-        self.e_d = self.E_mean / self.set.M
+        self.e_d = self.E_mean / self.settings.M
         self.stats["seconds"]["prepass"] += time.perf_counter() - t0
         self.stats["E_mean"] = self.E_mean
         self.stats["e_d"] = self.e_d
         if self.caustics_pool is not None:
-            self.w_E, self.w_L, n_expect, self.light_scale = caustic_weights(self.set.caustic_weights, self.R_G2C, self.n_pixels,
-                                                           self.set.n_uniform, self.set.n_caustics)
+            self.w_E, self.w_L, n_expect, self.light_scale = caustic_weights(self.settings.caustic_weights, self.R_G2C, self.n_pixels,
+                                                           self.settings.n_uniform, self.settings.n_caustics)
             self.w_L += self.PLANTED_WEIGHT_ERROR
             per_path = self.balance   # the weights are the paths' own (NaN constants): report None
             self.stats.update({"caustic_w_E": None if per_path else self.w_E,
@@ -163,10 +163,10 @@ class PMCERE:
             self.batches.append(b)
             n = b.n
             self.stats["seeds_traced"] += n
-            if self.set.r_mode == "quantum":
-                mean_chains = b.W / (self.set.M * self.e_d)
+            if self.settings.r_mode == "quantum":
+                mean_chains = b.W / (self.settings.M * self.e_d)
             else:
-                mean_chains = b.W * b.R / (self.set.M * self.e_d)
+                mean_chains = b.W * b.R / (self.settings.M * self.e_d)
             nc = np.floor(self.rng.random(n) + mean_chains).astype(np.int64)
             self.seed_batch = np.concatenate([self.seed_batch, np.full(n, bi)])
             self.seed_local = np.concatenate([self.seed_local, np.arange(n)])
@@ -267,7 +267,7 @@ class PMCERE:
                 sel = sb == bi
                 b = self.batches[bi]
                 loc = self.seed_local[seeds[sel]]
-                R_dep = b.R[loc] if self.set.r_mode == "quantum" else np.ones(loc.size)
+                R_dep = b.R[loc] if self.settings.r_mode == "quantum" else np.ones(loc.size)
                 b.record(loc, slots[sel], R_dep)
                 want[sel] = b.W[loc]
             h = self.population.headers()[slots]
@@ -290,7 +290,7 @@ class PMCERE:
         t0 = time.perf_counter()
         m = self.members
         dep0 = m["deposited"].astype(np.float64)
-        cs = self.population.mutate(self.set.mutations, self.e_d, self.radii_buf, self.alpha_buf, self.enabled)
+        cs = self.population.mutate(self.settings.mutations, self.e_d, self.radii_buf, self.alpha_buf, self.enabled)
         alive = m["alive"] == 1
         ms, ms2 = m["stats"][alive].astype(np.float64), m["stats2"][alive].astype(np.float64)
         kind, pcl = m["perturbation"][alive], m["path_class"][alive]
@@ -316,8 +316,8 @@ class PMCERE:
         if alive.size:
             tried = np.maximum(m["stats"][alive, 0], 1.0)
             acc = m["stats"][alive, 1] / tried
-            cont, mult = roulette(self.set.elimination, self.set.eliminate, acc, m["multiplier"][alive],
-                                  self.rng.random(alive.size), self.set.min_continue, self.set.max_continue)
+            cont, mult = roulette(self.settings.elimination, self.settings.eliminate, acc, m["multiplier"][alive],
+                                  self.rng.random(alive.size), self.settings.min_continue, self.settings.max_continue)
             m["multiplier"][alive] = mult.astype(np.float32)
             stop = alive[~cont]
             if stop.size:
@@ -346,7 +346,7 @@ class PMCERE:
             return
         a = self.alpha * eff
         a = a / a.sum()
-        floor = min(self.set.alpha_floor, 1.0 / self.n_comp)
+        floor = min(self.settings.alpha_floor, 1.0 / self.n_comp)
         self.alpha = floor + (1 - self.n_comp * floor) * a
         self.write_alpha()
 
@@ -356,7 +356,7 @@ class PMCERE:
             return False
         cs = self.mutate()
         self.eliminate()
-        if self.set.adapt_alpha == "online":
+        if self.settings.adapt_alpha == "online":
             self.adapt(cs)
         self.stats["per_component"].append(cs[:, :3].tolist())
         self.stats["alpha_trajectory"].append(self.alpha.tolist())
@@ -376,7 +376,7 @@ class PMCERE:
         """Render: iterations until S (default 1 without a deadline) or until the deadline would be
         passed, each iteration's pool used up (or cut at T steps, its unreached seeds paid), then drain.
         Returns True when interrupted by Ctrl-C (the image is still unbiased: docs/pmc.md)."""
-        st = self.set
+        st = self.settings
         t_start = time.perf_counter()
         if self.e_d is None:
             self.estimate_mean_energy()
@@ -452,7 +452,7 @@ class PMCERE:
         """Draw and trace S iterations of seeds (default settings.S, else 1) and pay every seed its energy at
         its raster point, without chains: the image is then :meth:`seed_image`, the path-tracing estimate of
         the pools (tests: the independent control-variate mean of pyrender_pmc/testing/agreement.py)."""
-        S = S if S is not None else (self.set.S or 1)
+        S = S if S is not None else (self.settings.S or 1)
         if self.e_d is None:
             self.estimate_mean_energy()
         for _ in range(int(S)):
@@ -463,7 +463,7 @@ class PMCERE:
 
     def run_pilot(self):
         """Exact mode: adapt α on a separate pilot population whose deposits are discarded, then freeze it."""
-        pilot = PMCERE(self.ds, replace(self.set, adapt_alpha="online", S=1, T=self.set.pilot_steps),
+        pilot = PMCERE(self.ds, replace(self.settings, adapt_alpha="online", S=1, T=self.settings.pilot_steps),
                        seed=self.seed ^ 0x9170, defines=self.population.defines)
         pilot.e_d, pilot.E_mean = self.e_d, self.E_mean
         pilot.run(drain=False)
@@ -475,7 +475,7 @@ class PMCERE:
     def image(self):
         """The estimate: (deposits + flushed seeds' energies) / (n_uniform x iterations)."""
         img = self.population.splat_image() + self.flush_image
-        return (img / float(max(self.iterations, 1) * self.set.n_uniform)).astype(np.float32)
+        return (img / float(max(self.iterations, 1) * self.settings.n_uniform)).astype(np.float32)
 
     def seed_image(self):
         """The same seeds' own path-tracing estimate, on the image's scale: every seed drawn so far paid f R at
@@ -485,7 +485,7 @@ class PMCERE:
         img = np.zeros((self.height, self.width, 3))
         for b in self.batches:
             self._splat(img, b.positions, b.paid_energy())
-        return (img / float(max(self.iterations, 1) * self.set.n_uniform)).astype(np.float32)
+        return (img / float(max(self.iterations, 1) * self.settings.n_uniform)).astype(np.float32)
 
     def seed_records(self):
         """(energy owed W R, energy deposited) per started seed whose chains all finished (n, 2)."""
@@ -542,7 +542,7 @@ class PMCERE:
         total_dep = self.pert[:, 4].sum()
         s["unmovable_energy_share"] = float(self.pert[K.PERTURB_NONE, 4] / total_dep) if total_dep > 0 else 0.0
         s["unmovable_mutation_share"] = float(self.pert[K.PERTURB_NONE, 0] / tried_total) if tried_total else 0.0
-        s["pt_classes"] = list(self.set.pt_classes)
+        s["pt_classes"] = list(self.settings.pt_classes)
         s["pools"] = {p.name: p.stats() for p in self.pools}
         if self.caustics_pool is not None:
             st = s["pools"]["caustics"]

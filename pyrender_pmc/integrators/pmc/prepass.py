@@ -16,7 +16,7 @@ PREPASS_KEY = 0x5EED5EED
 
 
 def estimate_mean_energy(driver) -> float:
-    st = driver.set
+    st = driver.settings
     pop = driver.population
     rng = np.random.default_rng([driver.seed, 0x5EED])
     pos = stratified_positions(rng, driver.width, driver.height, np.full(driver.n_pixels, st.spp_estimate))
