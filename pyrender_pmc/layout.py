@@ -1,7 +1,12 @@
-"""numpy dtypes mirroring the structs of ``kernels/common/types.h`` and the per-device layout self-test.
+"""numpy dtypes mirroring the device structs and the per-device layout self-test.
 
-The field lists come from the header itself (its ``LAYOUT_FIELDS`` / ``LAYOUT_STRUCTS`` X-macros),
-so the test checks the header against the dtypes, not a copy of the header.
+Every struct the probe kernel checks is mirrored here: those of ``kernels/common/types.h`` and the BVH
+records of ``kernels/bvh/bvh_types.h`` (``Bvh4Node``, ``BvhTriPacket``, built by ``accel/bvh.py``).
+This module is the bottom of the import graph: ``accel/bvh.py`` and ``scene/device.py`` import their
+dtypes from it, it imports neither.
+
+The field lists come from the headers themselves (their ``LAYOUT_FIELDS`` / ``LAYOUT_STRUCTS`` X-macros),
+so the test checks the headers against the dtypes, not a copy of the headers.
 """
 from __future__ import annotations
 
@@ -18,7 +23,7 @@ DTYPES: dict = {}
 
 
 def register(name: str, dtype: np.dtype) -> np.dtype:
-    """Register the numpy mirror of C struct ``name`` (used by the layout self-test)."""
+    """Record the numpy mirror of C struct ``name`` in ``DTYPES`` (what the layout self-test checks)."""
     DTYPES[name] = np.dtype(dtype)
     return DTYPES[name]
 
@@ -61,6 +66,15 @@ MEMBER_STATE = register("MemberState", [
     ("chain_id_lo", np.uint32), ("chain_id_hi", np.uint32), ("deposited", np.float32), ("perturbation", np.int32),
     ("path_class", np.int32), ("pad0", np.int32), ("pad1", np.int32), ("pad2", np.int32),
     ("stats", f4), ("stats2", f4)])
+
+# kernels/bvh/bvh_types.h (the layout of the records is described in accel/bvh.py)
+BVH4_NODE = register("Bvh4Node", [
+    ("min_x", f4), ("max_x", f4), ("min_y", f4), ("max_y", f4), ("min_z", f4), ("max_z", f4),
+    ("child", i4), ("pad0", i4)])
+
+BVH_TRI_PACKET = register("BvhTriPacket", [
+    ("p0x", f4), ("p0y", f4), ("p0z", f4), ("p1x", f4), ("p1y", f4), ("p1z", f4),
+    ("p2x", f4), ("p2y", f4), ("p2z", f4), ("prim", i4)])
 
 
 def _macro_body(text: str, name: str) -> str:
@@ -120,7 +134,3 @@ def check_layout(ctx) -> None:
                 errors.append(f"numpy field {s}.{f} is not in the header's LAYOUT_FIELDS")
     if errors:
         raise AssertionError(f"struct layout mismatch on {ctx.info.label}:\n  " + "\n  ".join(errors))
-
-
-# the BVH records (Bvh4Node, BvhTriPacket) are registered by their owner module
-import pyrender_pmc.accel.bvh  # noqa: E402,F401

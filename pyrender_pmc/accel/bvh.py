@@ -15,7 +15,8 @@ Build
 3. Every binary leaf becomes one packet of 4 triangles in SoA float4 form (``BvhTriPacket``), padded by
    repeating its last triangle; packets are stored in leaf order (``prim_index``).
 
-Device records (mirrored in ``kernels/bvh/bvh_types.h``):
+Device records (declared in ``kernels/bvh/bvh_types.h``; their numpy dtypes ``BVH4_NODE`` and
+``BVH_TRI_PACKET`` live with the other struct mirrors in ``layout.py``, which the layout self-test checks):
 
 * ``Bvh4Node`` (128 bytes, two cache lines): ``min_x, max_x, min_y, max_y, min_z, max_z`` -- float4 slabs
   holding the 4 children's boxes, lane i = child i; ``child`` (int4): > 0 inner node index, < 0 leaf ``-1 - packet``,
@@ -41,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..layout import register
+from ..layout import BVH4_NODE, BVH_TRI_PACKET
 
 log = logging.getLogger("pyrender_pmc")
 
@@ -51,17 +52,6 @@ MAX_BINARY_DEPTH = 40
 STACK_SIZE = 64          # must match BVH_STACK_SIZE in kernels/bvh/traverse.h
 BUILD_VERSION = 3        # bump when the build or the layout changes (invalidates the disk cache)
 ENV_CACHE = "PYRENDER_PMC_CACHE"
-
-_f4 = (np.float32, 4)
-_i4 = (np.int32, 4)
-
-BVH4_NODE = register("Bvh4Node", [
-    ("min_x", _f4), ("max_x", _f4), ("min_y", _f4), ("max_y", _f4), ("min_z", _f4), ("max_z", _f4),
-    ("child", _i4), ("pad0", _i4)])
-
-BVH_TRI_PACKET = register("BvhTriPacket", [
-    ("p0x", _f4), ("p0y", _f4), ("p0z", _f4), ("p1x", _f4), ("p1y", _f4), ("p1z", _f4),
-    ("p2x", _f4), ("p2y", _f4), ("p2z", _f4), ("prim", _i4)])
 
 _BOX_FIELDS = ("min_x", "max_x", "min_y", "max_y", "min_z", "max_z")
 _TRI_FIELDS = ("p0x", "p0y", "p0z", "p1x", "p1y", "p1z", "p2x", "p2y", "p2z")
