@@ -33,8 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
-from ..scene.types import (CameraDesc, MaterialDesc, Scene, ShapeInfo, MAT_CONDUCTOR, MAT_DIELECTRIC,
-                           MAT_DIFFUSE, MAT_MIRROR, MAT_NULL_BSDF)
+from ..scene.builder import SceneBuilder
+from ..scene.conductors import ior_from_reflectance
+from ..scene.mesh import search_folders
+from ..scene.types import (CameraDesc, MaterialDesc, Scene, MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE,
+                           MAT_MIRROR, MAT_NULL_BSDF)
 from ..scene.transform import apply_to_triangles
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
@@ -45,7 +48,6 @@ DEFAULT_HEIGHT = 240
 
 class _Reader:
     def __init__(self, path: Path, assets):
-        from ..scene.mesh import search_folders
         self.path = path
         self.label = str(path)
         self.dir = path.parent if str(path.parent) else Path(".")
@@ -245,96 +247,152 @@ def _triangles(mode: int, idx: np.ndarray):
 def load_gltf(path, assets=None, *, camera=None) -> Scene:
     """Import a glTF 2.0 file; ``camera``: index into the file's ``cameras`` (default: the first
     camera referenced by a node of the scene)."""
-    from ..scene.loader import _drop_degenerate, _clean_normals
     path = Path(path)
     r = _Reader(path, assets)
+    builder = SceneBuilder()
+    materials = _Materials(r, builder)
+    cams = []       # (camera index, world matrix)
+    for node, world in _world_nodes(r):
+        if "camera" in node:
+            cams.append((node["camera"], world))
+        if "skin" in node or "weights" in node:
+            r.note("skins / morph targets: not supported, the rest pose is used")
+        if "mesh" in node:
+            _add_mesh(r, builder, materials, node, world)
+    if not builder.has_light:
+        raise r.err("scene has no light: give a material an emissiveFactor (times "
+                    "KHR_materials_emissive_strength) > 0", "materials")
+    cam = _camera(r, cams, camera, builder)
+    return builder.build(cam, source=str(path), warnings=_import_warnings(r))
+
+
+# ------------------------------------------------------------------------------------ materials
+
+class _Materials:
+    """The file's materials, added to the builder in file order, with each one's emitted radiance
+    (emissiveFactor x emissiveStrength) and doubleSided flag; a primitive without a material gets a
+    white diffuse "default", added on first use."""
+
+    def __init__(self, r: _Reader, builder: SceneBuilder):
+        self.builder = builder
+        self.emission, self.double_sided = [], []
+        self._default = None
+        for i, m in enumerate(r.doc.get("materials", [])):
+            strength = float(m.get("extensions", {}).get("KHR_materials_emissive_strength", {})
+                              .get("emissiveStrength", 1.0))
+            self._add(_material(r, builder, i, m),
+                      tuple(float(c) * strength for c in m.get("emissiveFactor", [0, 0, 0])),
+                      bool(m.get("doubleSided", False)))
+
+    def _add(self, desc: MaterialDesc, emission: tuple, double_sided: bool) -> int:
+        self.emission.append(emission)
+        self.double_sided.append(double_sided)
+        return self.builder.add_material(desc)
+
+    def of(self, prim) -> int:
+        """The material index of a primitive."""
+        mi = prim.get("material")
+        if mi is not None:
+            return mi
+        if self._default is None:
+            self._default = self._add(MaterialDesc("default", MAT_DIFFUSE, albedo=(1.0, 1.0, 1.0)),
+                                      (0.0, 0.0, 0.0), False)
+        return self._default
+
+
+def _material(r: _Reader, builder: SceneBuilder, i: int, m) -> MaterialDesc:
+    """materials[i] (pbrMetallicRoughness) -> a dielectric, a conductor / mirror or a diffuse material."""
+    name = m.get("name") or f"material_{i}"
+    if any(x.name == name for x in builder.materials):
+        name = f"{name}_{i}"
+    pbr = m.get("pbrMetallicRoughness", {})
+    ext = m.get("extensions", {})
+    _note_unsupported_material_features(r, m, pbr, ext)
+    base = np.array(pbr.get("baseColorFactor", [1, 1, 1, 1]), np.float64)[:3]
+    metallic = float(pbr.get("metallicFactor", 1.0))
+    rough = float(pbr.get("roughnessFactor", 1.0))
+    trans = float(ext.get("KHR_materials_transmission", {}).get("transmissionFactor", 0.0))
+    ior = float(ext.get("KHR_materials_ior", {}).get("ior", 1.5))
+    tint = tuple(float(c) for c in np.clip(base, 0, 1))
+    if trans >= 0.5:
+        return _dielectric(r, name, tint, trans, ior, rough)
+    if metallic >= 0.5:
+        return _metal(r, name, pbr, base, tint, metallic, rough)
+    return _diffuse(r, builder, i, name, pbr, base, tint, metallic)
+
+
+def _note_unsupported_material_features(r: _Reader, m, pbr, ext):
+    for e in ext:
+        if e not in _KNOWN_EXT:
+            r.note(f"material extension {e}: not supported, ignored")
+    for key in ("metallicRoughnessTexture",):
+        if key in pbr:
+            r.note(f"{key}: not supported, the factors are used")
+    for key in ("normalTexture", "occlusionTexture", "emissiveTexture"):
+        if key in m:
+            r.note(f"{key}: not supported, ignored")
+    if m.get("alphaMode", "OPAQUE") != "OPAQUE" or (len(pbr.get("baseColorFactor", [])) == 4
+                                                     and pbr["baseColorFactor"][3] < 1):
+        r.note("alpha (alphaMode / base colour alpha): not supported, surfaces are opaque")
+    if "KHR_materials_transmission" in ext and "transmissionTexture" in ext["KHR_materials_transmission"]:
+        r.note("transmissionTexture: not supported, transmissionFactor is used")
+
+
+def _dielectric(r: _Reader, name, tint, trans: float, ior: float, rough: float) -> MaterialDesc:
+    """transmissionFactor >= 0.5: a smooth dielectric tinted by the base colour."""
+    if 0 < trans < 1:
+        r.note("transmissionFactor between 0.5 and 1: imported as a fully transmissive dielectric")
+    if ior == 1.0:
+        r.note("KHR_materials_ior 1: an invisible interface, imported with ior 1.5")
+        ior = 1.5
+    if rough > 0:
+        r.note("rough transmission: imported as a smooth dielectric")
+    return MaterialDesc(name, MAT_DIELECTRIC, albedo=tint, ior=ior)
+
+
+def _metal(r: _Reader, name, pbr, base, tint, metallic: float, rough: float) -> MaterialDesc:
+    """metallicFactor >= 0.5: a GGX conductor whose F0 is the base colour (a mirror when smooth)."""
+    if metallic < 1:
+        r.note("metallicFactor between 0.5 and 1: imported as a pure conductor")
+    if "baseColorTexture" in pbr:
+        r.note("baseColorTexture on a metal: not supported, baseColorFactor is used")
+    alpha = rough * rough
+    if alpha < 1e-3:
+        return MaterialDesc(name, MAT_MIRROR, albedo=tint)
+    eta, k = ior_from_reflectance(base)
+    return MaterialDesc(name, MAT_CONDUCTOR, albedo=(1.0, 1.0, 1.0), alpha=min(alpha, 1.0), eta=eta, k=k)
+
+
+def _diffuse(r: _Reader, builder: SceneBuilder, i: int, name, pbr, base, tint, metallic: float) -> MaterialDesc:
+    """A diffuse material with the base colour (factor x texture); black and untextured: ``null``."""
+    if metallic > 0:
+        r.note("metallicFactor between 0 and 0.5: imported as diffuse")
+    tex = -1
+    if "baseColorTexture" in pbr:
+        bt = pbr["baseColorTexture"]
+        if bt.get("texCoord", 0) != 0:
+            r.note("baseColorTexture with texCoord != 0: TEXCOORD_0 is used")
+        if "extensions" in bt:
+            r.note("texture transform extensions: not supported, ignored")
+        img = r.image(bt.get("index", -1), f"materials[{i}].baseColorTexture")
+        if img is not None:
+            tex = builder.add_texture(np.ascontiguousarray(img * base, np.float32))
+    if tex < 0 and not base.any():
+        return MaterialDesc(name, MAT_NULL_BSDF)
+    return MaterialDesc(name, MAT_DIFFUSE, albedo=tint, texture=tex)
+
+
+# ---------------------------------------------------------------------------------------- nodes
+
+def _world_nodes(r: _Reader):
+    """(node, world matrix) of every node of the scene, depth first in the file's order."""
     doc = r.doc
-    textures_acc = []
-
-    # ---------------------------------------------------------------------------- materials
-    materials, mat_emit, mat_two = [], [], []
-    for i, m in enumerate(doc.get("materials", [])):
-        name = m.get("name") or f"material_{i}"
-        if any(x.name == name for x in materials):
-            name = f"{name}_{i}"
-        pbr = m.get("pbrMetallicRoughness", {})
-        ext = m.get("extensions", {})
-        for e in ext:
-            if e not in _KNOWN_EXT:
-                r.note(f"material extension {e}: not supported, ignored")
-        base = np.array(pbr.get("baseColorFactor", [1, 1, 1, 1]), np.float64)[:3]
-        metallic = float(pbr.get("metallicFactor", 1.0))
-        rough = float(pbr.get("roughnessFactor", 1.0))
-        trans = float(ext.get("KHR_materials_transmission", {}).get("transmissionFactor", 0.0))
-        ior = float(ext.get("KHR_materials_ior", {}).get("ior", 1.5))
-        for key in ("metallicRoughnessTexture",):
-            if key in pbr:
-                r.note(f"{key}: not supported, the factors are used")
-        for key in ("normalTexture", "occlusionTexture", "emissiveTexture"):
-            if key in m:
-                r.note(f"{key}: not supported, ignored")
-        if m.get("alphaMode", "OPAQUE") != "OPAQUE" or (len(pbr.get("baseColorFactor", [])) == 4
-                                                         and pbr["baseColorFactor"][3] < 1):
-            r.note("alpha (alphaMode / base colour alpha): not supported, surfaces are opaque")
-        if "KHR_materials_transmission" in ext and "transmissionTexture" in ext["KHR_materials_transmission"]:
-            r.note("transmissionTexture: not supported, transmissionFactor is used")
-        tint = tuple(float(c) for c in np.clip(base, 0, 1))
-        if trans >= 0.5:
-            if 0 < trans < 1:
-                r.note("transmissionFactor between 0.5 and 1: imported as a fully transmissive dielectric")
-            if ior == 1.0:
-                r.note("KHR_materials_ior 1: an invisible interface, imported with ior 1.5")
-                ior = 1.5
-            if rough > 0:
-                r.note("rough transmission: imported as a smooth dielectric")
-            md = MaterialDesc(name, MAT_DIELECTRIC, albedo=tint, ior=ior)
-        elif metallic >= 0.5:
-            if metallic < 1:
-                r.note("metallicFactor between 0.5 and 1: imported as a pure conductor")
-            if "baseColorTexture" in pbr:
-                r.note("baseColorTexture on a metal: not supported, baseColorFactor is used")
-            alpha = rough * rough
-            if alpha < 1e-3:
-                md = MaterialDesc(name, MAT_MIRROR, albedo=tint)
-            else:
-                f0 = np.clip(base, 0.0, 0.9999)
-                k = tuple(float(x) for x in 2 * np.sqrt(f0) / np.sqrt(1 - f0))
-                md = MaterialDesc(name, MAT_CONDUCTOR, albedo=(1.0, 1.0, 1.0), alpha=min(alpha, 1.0),
-                                  eta=(1.0, 1.0, 1.0), k=k)
-        else:
-            if metallic > 0:
-                r.note("metallicFactor between 0 and 0.5: imported as diffuse")
-            tex = -1
-            if "baseColorTexture" in pbr:
-                bt = pbr["baseColorTexture"]
-                if bt.get("texCoord", 0) != 0:
-                    r.note("baseColorTexture with texCoord != 0: TEXCOORD_0 is used")
-                if "extensions" in bt:
-                    r.note("texture transform extensions: not supported, ignored")
-                img = r.image(bt.get("index", -1), f"materials[{i}].baseColorTexture")
-                if img is not None:
-                    tex = len(textures_acc)
-                    textures_acc.append(np.ascontiguousarray(img * base, np.float32))
-            if tex < 0 and not base.any():
-                md = MaterialDesc(name, MAT_NULL_BSDF)
-            else:
-                md = MaterialDesc(name, MAT_DIFFUSE, albedo=tint, texture=tex)
-        materials.append(md)
-        strength = float(ext.get("KHR_materials_emissive_strength", {}).get("emissiveStrength", 1.0))
-        mat_emit.append(tuple(float(c) * strength for c in m.get("emissiveFactor", [0, 0, 0])))
-        mat_two.append(bool(m.get("doubleSided", False)))
-    default_mat = None
-
-    # -------------------------------------------------------------------------------- nodes
     scenes = doc.get("scenes", [])
     if scenes:
         roots = scenes[doc.get("scene", 0)].get("nodes", [])
     else:
         roots = list(range(len(doc.get("nodes", []))))
     nodes = doc.get("nodes", [])
-    pos, nrm, uvs, tmat, temi, two, infos = [], [], [], [], [], [], []
-    cams = []       # (camera index, world matrix)
-    n_tri = 0
     stack = [(i, np.eye(4)) for i in reversed(roots)]
     visited = 0
     while stack:
@@ -346,75 +404,58 @@ def load_gltf(path, assets=None, *, camera=None) -> Scene:
         world = parent @ _node_matrix(node)
         for c in reversed(node.get("children", [])):
             stack.append((c, world))
-        if "camera" in node:
-            cams.append((node["camera"], world))
-        if "skin" in node or "weights" in node:
-            r.note("skins / morph targets: not supported, the rest pose is used")
-        if "mesh" not in node:
+        yield node, world
+
+
+def _add_mesh(r: _Reader, builder: SceneBuilder, materials: _Materials, node, world: np.ndarray):
+    """Add each triangle primitive of the node's mesh, in world space, as one shape."""
+    mesh = r.doc["meshes"][node["mesh"]]
+    for pi, prim in enumerate(mesh.get("primitives", [])):
+        tris = _primitive_triangles(r, prim, f"meshes[{node['mesh']}].primitives[{pi}]")
+        if tris is None:
             continue
-        mesh = doc["meshes"][node["mesh"]]
-        for pi, prim in enumerate(mesh.get("primitives", [])):
-            f = f"meshes[{node['mesh']}].primitives[{pi}]"
-            attrs = prim.get("attributes", {})
-            if "POSITION" not in attrs:
-                raise r.err("primitive without POSITION", f + ".attributes")
-            if prim.get("targets"):
-                r.note("morph targets: not supported, ignored")
-            v = r.accessor(attrs["POSITION"]).astype(np.float64)
-            idx = (r.accessor(prim["indices"]).reshape(-1).astype(np.int64) if "indices" in prim
-                   else np.arange(len(v)))
-            tri = _triangles(prim.get("mode", 4), idx)
-            if tri is None:
-                r.note("points / lines primitives: skipped")
-                continue
-            if len(tri) and (tri.min() < 0 or tri.max() >= len(v)):
-                raise r.err("index out of range", f + ".indices")
-            p = v[tri]
-            n = r.accessor(attrs["NORMAL"]).astype(np.float64)[tri] if "NORMAL" in attrs else None
-            uv = None
-            if "TEXCOORD_0" in attrs:
-                uv = r.accessor(attrs["TEXCOORD_0"]).astype(np.float64)[tri]
-                uv[..., 1] = 1.0 - uv[..., 1]      # glTF v runs down the image, ours up
-            mi = prim.get("material")
-            if mi is None:
-                if default_mat is None:
-                    materials.append(MaterialDesc("default", MAT_DIFFUSE, albedo=(1.0, 1.0, 1.0)))
-                    mat_emit.append((0.0, 0.0, 0.0))
-                    mat_two.append(False)
-                    default_mat = len(materials) - 1
-                mi = default_mat
-            p, n, uv = apply_to_triangles(world, p, n, uv)
-            p32 = p.astype(np.float32)
-            keep = _drop_degenerate(p32) if len(p32) else np.zeros(0, bool)
-            if not keep.all():
-                r.note("degenerate (zero-area) triangles dropped")
-                p32 = p32[keep]
-                n = None if n is None else n[keep]
-                uv = None if uv is None else uv[keep]
-            t = len(p32)
-            e = mat_emit[mi]
-            pos.append(p32)
-            nrm.append(np.zeros((t, 3, 3), np.float32) if n is None else _clean_normals(n).astype(np.float32))
-            uvs.append(np.zeros((t, 3, 2), np.float32) if uv is None else uv.astype(np.float32))
-            tmat.append(np.full(t, mi, np.int32))
-            temi.append(np.broadcast_to(np.asarray(e, np.float32), (t, 3)))
-            two.append(np.full(t, mat_two[mi] and max(e) > 0, bool))
-            nm = mesh.get("name") or node.get("name") or f"mesh_{node['mesh']}"
-            infos.append(ShapeInfo(f"{nm}_{pi}" if len(mesh["primitives"]) > 1 else nm, "mesh", n_tri, t,
-                                   materials[mi].name, t > 0 and max(e) > 0, str(path)))
-            n_tri += t
+        mi = materials.of(prim)
+        p, n, uv = apply_to_triangles(world, *tris)
+        e = materials.emission[mi]
+        nm = mesh.get("name") or node.get("name") or f"mesh_{node['mesh']}"
+        dropped = builder.add_triangles(p.astype(np.float32), n, uv, mi,
+                                        name=f"{nm}_{pi}" if len(mesh["primitives"]) > 1 else nm, kind="mesh",
+                                        emission=e, two_sided=materials.double_sided[mi], source=r.label)
+        if dropped:
+            r.note("degenerate (zero-area) triangles dropped")
 
-    def cat(parts, shape, dtype):
-        return np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(shape, dtype)
 
-    positions = cat(pos, (0, 3, 3), np.float32)
-    tri_emission = cat(temi, (0, 3), np.float32).astype(np.float32)
-    if not np.any(tri_emission.max(axis=1, initial=0.0) > 0):
-        raise r.err("scene has no light: give a material an emissiveFactor (times "
-                    "KHR_materials_emissive_strength) > 0", "materials")
+def _primitive_triangles(r: _Reader, prim, f: str):
+    """(positions, normals or None, uvs or None) per triangle corner, in the node's space; None (noted)
+    for a points / lines primitive."""
+    attrs = prim.get("attributes", {})
+    if "POSITION" not in attrs:
+        raise r.err("primitive without POSITION", f + ".attributes")
+    if prim.get("targets"):
+        r.note("morph targets: not supported, ignored")
+    v = r.accessor(attrs["POSITION"]).astype(np.float64)
+    idx = (r.accessor(prim["indices"]).reshape(-1).astype(np.int64) if "indices" in prim
+           else np.arange(len(v)))
+    tri = _triangles(prim.get("mode", 4), idx)
+    if tri is None:
+        r.note("points / lines primitives: skipped")
+        return None
+    if len(tri) and (tri.min() < 0 or tri.max() >= len(v)):
+        raise r.err("index out of range", f + ".indices")
+    n = r.accessor(attrs["NORMAL"]).astype(np.float64)[tri] if "NORMAL" in attrs else None
+    uv = None
+    if "TEXCOORD_0" in attrs:
+        uv = r.accessor(attrs["TEXCOORD_0"]).astype(np.float64)[tri]
+        uv[..., 1] = 1.0 - uv[..., 1]      # glTF v runs down the image, ours up
+    return v[tri], n, uv
 
-    # ------------------------------------------------------------------------------- camera
-    cam_list = doc.get("cameras", [])
+
+# --------------------------------------------------------------------------------------- camera
+
+def _camera(r: _Reader, cams, camera, builder: SceneBuilder) -> CameraDesc:
+    """The chosen (or the first) camera of the scene's nodes; without one, a default camera that
+    looks down -z at the whole scene. The image is DEFAULT_HEIGHT pixels high."""
+    cam_list = r.doc.get("cameras", [])
     if camera is not None:
         if not isinstance(camera, int) or not 0 <= camera < len(cam_list):
             raise r.err(f"camera={camera!r}: the file has {len(cam_list)} camera(s)", "cameras")
@@ -427,11 +468,8 @@ def load_gltf(path, assets=None, *, camera=None) -> Scene:
     else:
         cam_index, cam_world = None, None
     if cam_index is None:
-        lo, hi = positions.reshape(-1, 3).min(0), positions.reshape(-1, 3).max(0)
-        c, rad = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2 or 1.0
         yfov = math.radians(40.0)
-        cam_world = np.eye(4)
-        cam_world[:3, 3] = c + np.array([0, 0, rad / math.tan(yfov / 2) * 1.1])
+        cam_world = _default_camera_world(builder, yfov)
         r.note("no camera in the file: a default camera looks down -z at the whole scene (40 deg)")
         aspect = 4 / 3
     else:
@@ -447,22 +485,27 @@ def load_gltf(path, assets=None, *, camera=None) -> Scene:
     a = cam_world[:3, :3]
     fwd, up = a @ np.array([0, 0, -1.0]), a @ np.array([0, 1.0, 0])
     origin = cam_world[:3, 3].copy()
-    cam = CameraDesc(origin=origin, target=origin + fwd / np.linalg.norm(fwd), up=up / np.linalg.norm(up),
-                     fov=math.degrees(yfov), width=width, height=height,
-                     handedness="right" if np.linalg.det(a) > 0 else "left")
+    return CameraDesc(origin=origin, target=origin + fwd / np.linalg.norm(fwd), up=up / np.linalg.norm(up),
+                      fov=math.degrees(yfov), width=width, height=height,
+                      handedness="right" if np.linalg.det(a) > 0 else "left")
 
-    scene_warnings = []
-    if r.notes:
-        lines = [f"  - {m}{f' ({c} times)' if c > 1 else ''}" for m, c in r.notes.items()]
-        msg = (f"{r.label}: glTF import: {len(r.notes)} unsupported or approximated "
-               f"feature{'s' if len(r.notes) != 1 else ''}:\n" + "\n".join(lines))
-        warnings.warn(msg, UserWarning, stacklevel=3)
-        scene_warnings.append(msg)
-    two_sided = cat(two, (0,), bool)
-    return Scene(
-        positions=positions, normals=cat(nrm, (0, 3, 3), np.float32), uvs=cat(uvs, (0, 3, 2), np.float32),
-        tri_material=cat(tmat, (0,), np.int32), tri_emission=tri_emission,
-        spheres=np.zeros((0, 4), np.float32), sphere_material=np.zeros(0, np.int32),
-        materials=materials, camera=cam, shapes=infos, textures=textures_acc,
-        tri_two_sided=two_sided if two_sided.any() else None, source=str(path), warnings=scene_warnings)
 
+def _default_camera_world(builder: SceneBuilder, yfov: float) -> np.ndarray:
+    """Camera-to-world of a camera on +z of the scene's bounding box, far enough to see all of it."""
+    lo, hi = builder.bounds()
+    c, rad = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2 or 1.0
+    cam_world = np.eye(4)
+    cam_world[:3, 3] = c + np.array([0, 0, rad / math.tan(yfov / 2) * 1.1])
+    return cam_world
+
+
+def _import_warnings(r: _Reader) -> list:
+    """The one UserWarning listing every unsupported or approximated feature (warned here), as the
+    Scene's ``warnings``."""
+    if not r.notes:
+        return []
+    lines = [f"  - {m}{f' ({c} times)' if c > 1 else ''}" for m, c in r.notes.items()]
+    msg = (f"{r.label}: glTF import: {len(r.notes)} unsupported or approximated "
+           f"feature{'s' if len(r.notes) != 1 else ''}:\n" + "\n".join(lines))
+    warnings.warn(msg, UserWarning, stacklevel=4)
+    return [msg]

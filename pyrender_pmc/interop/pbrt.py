@@ -34,23 +34,18 @@ from typing import Optional
 import numpy as np
 
 from ..errors import SceneError
-from ..scene.types import (CameraDesc, MaterialDesc, Scene, ShapeInfo, MAT_CONDUCTOR, MAT_DIELECTRIC,
-                           MAT_DIFFUSE, MAT_MIRROR)
+from ..scene.builder import SceneBuilder
+from ..scene.conductors import METAL_IOR, ior_from_reflectance, normal_incidence_reflectance
+from ..scene.mesh import search_folders
+from ..scene.types import CameraDesc, MaterialDesc, Scene, MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE, MAT_MIRROR
 from ..scene.transform import rotate as _rotate, apply_points, apply_normals, similarity_scale
 from .pbrt_tokenizer import Token, Source, tokenize
 
 # ------------------------------------------------------------------------------------ spectra
 
-# RGB complex IOR of pbrt-v4's named metal spectra (the pbrt-v3 / Mitsuba RGB values).
-_METALS = {
-    "Au": ((0.143119, 0.374957, 1.44248), (3.98316, 2.38572, 1.60322)),
-    "Ag": ((0.155265, 0.116723, 0.138342), (4.82835, 3.12225, 2.14696)),
-    "Cu": ((0.200438, 0.924033, 1.10221), (3.91295, 2.45285, 2.14219)),
-    "Al": ((1.65746, 0.880369, 0.521229), (9.22387, 6.26952, 4.837)),
-    "CuZn": ((0.444, 0.527, 1.094), (3.695, 2.765, 1.829)),
-}
+# pbrt-v4's named metal spectra as RGB complex IOR (scene/conductors.py)
 NAMED_SPECTRA = {}
-for _m, (_eta, _k) in _METALS.items():
+for _m, (_eta, _k) in METAL_IOR.items():
     NAMED_SPECTRA[f"metal-{_m}-eta"] = _eta
     NAMED_SPECTRA[f"metal-{_m}-k"] = _k
 # glasses: the index at the d line (587.6 nm), grey
@@ -79,12 +74,6 @@ def _blackbody_rgb(T: float) -> tuple:
     le = (2 * h * c * c) / (lam ** 5 * (np.exp((h * c) / (lam * kb * T)) - 1))
     rgb = le / (0.2126 * le[0] + 0.7152 * le[1] + 0.0722 * le[2])
     return tuple(float(x) for x in rgb)
-
-
-def _f0(eta, k) -> tuple:
-    """Conductor Fresnel reflectance at normal incidence, per channel."""
-    e, kk = np.asarray(eta, float), np.asarray(k, float)
-    return tuple(float(x) for x in np.clip(((e - 1) ** 2 + kk ** 2) / ((e + 1) ** 2 + kk ** 2), 0, 1))
 
 
 # --------------------------------------------------------------------------------- parameters
@@ -247,6 +236,20 @@ _NO_PARAMS = {"LookAt", "Translate", "Scale", "Rotate", "Transform", "ConcatTran
               "ActiveTransform", "TransformTimes", "ColorSpace"}
 
 
+# rendering options: only before WorldBegin
+_RENDERING_OPTIONS = {"Camera", "Film", "Integrator", "Sampler", "PixelFilter", "Accelerator", "ColorSpace",
+                      "Option"}
+# directives that are noted and ignored, with the reason
+_IGNORED_DIRECTIVES = {
+    "Sampler": "the renderer uses its own sampler",
+    "PixelFilter": "the film uses a box filter of one pixel",
+    "Accelerator": "the renderer builds its own BVH",
+    "ColorSpace": "colours are taken as linear sRGB",
+    "Option": "ignored", "Attribute": "ignored",
+    "ActiveTransform": "no motion blur", "TransformTimes": "no motion blur",
+}
+
+
 @dataclass
 class _ShapeRec:
     """A shape as defined (kept for object instancing)."""
@@ -259,7 +262,6 @@ class _ShapeRec:
 
 class _Importer:
     def __init__(self, main: Path, assets=None):
-        from ..scene.mesh import search_folders
         self.main = main
         self.label = str(main)
         self.folders = search_folders(assets, (), main.parent if str(main.parent) else Path("."))
@@ -271,21 +273,16 @@ class _Importer:
         self.camera = None                  # (ctm, params, src, pos)
         self.film = (1280, 720)
         self.maxdepth = 5
-        self.materials = []
         self.mat_uvmap = {}                 # material index -> (su, sv, du, dv)
         self.named_materials = {}
         self.default_material = None
-        self.textures = []                  # images
         self.tex_named = {}                 # name -> ("image", index, mapping) | ("const", rgb)
         self.tex_cache = {}
         self.mesh_cache = {}
         self.objects = {}
         self.current_object = None
         self.include_depth = 0
-        # output
-        self.pos, self.nrm, self.uvs, self.tmat, self.temi, self.two = [], [], [], [], [], []
-        self.spheres, self.sphere_mat, self.infos = [], [], []
-        self.n_tri = 0
+        self.builder = SceneBuilder()       # the output: materials, textures, shapes
         self.n_shapes = 0
         self.dropped = [0, 0, ""]           # triangles, shapes, first location
 
@@ -429,183 +426,214 @@ class _Importer:
 
     # ------------------------------------------------------------------------------ directives
     def directive(self, name, args, params: Params, src: Source, pos: int):
-        st = self.state
-        if name in ("Translate", "Scale", "Rotate", "LookAt", "Transform", "ConcatTransform", "Identity"):
-            a = args[0] if args else None
-            if name == "Translate":
-                m = np.eye(4)
-                m[:3, 3] = a
-                st.ctm = st.ctm @ m
-            elif name == "Scale":
-                st.ctm = st.ctm @ np.diag([a[0], a[1], a[2], 1.0])
-            elif name == "Rotate":
-                axis = a[1:]
-                if np.linalg.norm(axis) == 0:
-                    raise src.error(pos, "Rotate: the axis is zero", name)
-                st.ctm = st.ctm @ _rotate(axis, a[0])
-            elif name == "LookAt":
-                st.ctm = st.ctm @ _look_at(src, pos, a[:3], a[3:6], a[6:9])
-            elif name == "Transform":
-                st.ctm = a.reshape(4, 4).T.copy()
-            elif name == "ConcatTransform":
-                st.ctm = st.ctm @ a.reshape(4, 4).T
-            else:
-                st.ctm = np.eye(4)
-            return
-        if name == "CoordinateSystem":
-            self.named_cs[args[0]] = st.ctm.copy()
-            return
-        if name == "CoordSysTransform":
-            if args[0] not in self.named_cs:
-                self.note(src, pos, f'CoordSysTransform "{args[0]}": unknown coordinate system, ignored')
-            else:
-                st.ctm = self.named_cs[args[0]].copy()
-            return
-        if name == "ReverseOrientation":
-            st.ro = not st.ro
-            return
-        if name in ("AttributeBegin", "TransformBegin"):
-            self.stack.append((name, st.copy()))
-            return
-        if name in ("AttributeEnd", "TransformEnd"):
-            if not self.stack:
-                raise src.error(pos, f"{name} without a matching {name.replace('End', 'Begin')}", name)
-            kind, saved = self.stack.pop()
-            if name == "TransformEnd":
-                st.ctm = saved.ctm
-            else:
-                self.state = saved
-            return
-        if name == "WorldBegin":
-            if self.in_world:
-                raise src.error(pos, "WorldBegin inside the world block", name)
-            self.in_world = True
-            st.ctm = np.eye(4)
-            self.named_cs["world"] = np.eye(4)
-            return
-        if name == "WorldEnd":
-            return
-        if name in ("Camera", "Film", "Integrator", "Sampler", "PixelFilter", "Accelerator", "ColorSpace",
-                    "Option") and self.in_world:
+        """Apply one parsed directive: its handler in DIRECTIVE_HANDLERS. The rendering options
+        (Camera, Film, ...) are refused inside the world block."""
+        if name in _RENDERING_OPTIONS and self.in_world:
             raise src.error(pos, f"{name} is not allowed inside the world block (after WorldBegin)", name)
-        if name == "Camera":
-            if args[0] not in ("perspective",):
-                raise src.error(pos, f'Camera "{args[0]}" is not supported (only "perspective")', args[0])
-            self.camera = (st.ctm.copy(), params.float("fov", 90.0), src, pos)
-            self.named_cs["camera"] = np.linalg.inv(st.ctm)
-            for k in ("lensradius", "focaldistance"):
-                v = params.float(k)
-                if v is not None and (k == "focaldistance" or v > 0):
-                    self.note(src, pos, f'Camera parameter "float {k}": depth of field is not supported, ignored '
-                                        '(pinhole camera)')
-            self.unused(params, 'Camera "perspective"')
+        self.DIRECTIVE_HANDLERS[name](self, name, args, params, src, pos)
+
+    # transforms: each multiplies the current transformation matrix (CTM) on the right, like pbrt
+    def _on_translate(self, name, args, params, src, pos):
+        m = np.eye(4)
+        m[:3, 3] = args[0]
+        self.state.ctm = self.state.ctm @ m
+
+    def _on_scale(self, name, args, params, src, pos):
+        a = args[0]
+        self.state.ctm = self.state.ctm @ np.diag([a[0], a[1], a[2], 1.0])
+
+    def _on_rotate(self, name, args, params, src, pos):
+        a = args[0]
+        axis = a[1:]
+        if np.linalg.norm(axis) == 0:
+            raise src.error(pos, "Rotate: the axis is zero", name)
+        self.state.ctm = self.state.ctm @ _rotate(axis, a[0])
+
+    def _on_look_at(self, name, args, params, src, pos):
+        a = args[0]
+        self.state.ctm = self.state.ctm @ _look_at(src, pos, a[:3], a[3:6], a[6:9])
+
+    def _on_transform(self, name, args, params, src, pos):
+        self.state.ctm = args[0].reshape(4, 4).T.copy()
+
+    def _on_concat_transform(self, name, args, params, src, pos):
+        self.state.ctm = self.state.ctm @ args[0].reshape(4, 4).T
+
+    def _on_identity(self, name, args, params, src, pos):
+        self.state.ctm = np.eye(4)
+
+    def _on_coordinate_system(self, name, args, params, src, pos):
+        self.named_cs[args[0]] = self.state.ctm.copy()
+
+    def _on_coord_sys_transform(self, name, args, params, src, pos):
+        if args[0] not in self.named_cs:
+            self.note(src, pos, f'CoordSysTransform "{args[0]}": unknown coordinate system, ignored')
+        else:
+            self.state.ctm = self.named_cs[args[0]].copy()
+
+    def _on_reverse_orientation(self, name, args, params, src, pos):
+        self.state.ro = not self.state.ro
+
+    # blocks
+    def _on_block_begin(self, name, args, params, src, pos):
+        """AttributeBegin / TransformBegin: save the graphics state."""
+        self.stack.append((name, self.state.copy()))
+
+    def _on_block_end(self, name, args, params, src, pos):
+        """AttributeEnd restores the saved graphics state, TransformEnd only its transform."""
+        if not self.stack:
+            raise src.error(pos, f"{name} without a matching {name.replace('End', 'Begin')}", name)
+        kind, saved = self.stack.pop()
+        if name == "TransformEnd":
+            self.state.ctm = saved.ctm
+        else:
+            self.state = saved
+
+    def _on_world_begin(self, name, args, params, src, pos):
+        if self.in_world:
+            raise src.error(pos, "WorldBegin inside the world block", name)
+        self.in_world = True
+        self.state.ctm = np.eye(4)
+        self.named_cs["world"] = np.eye(4)
+
+    def _on_world_end(self, name, args, params, src, pos):
+        pass
+
+    # rendering options (before WorldBegin)
+    def _on_camera(self, name, args, params, src, pos):
+        if args[0] not in ("perspective",):
+            raise src.error(pos, f'Camera "{args[0]}" is not supported (only "perspective")', args[0])
+        self.camera = (self.state.ctm.copy(), params.float("fov", 90.0), src, pos)
+        self.named_cs["camera"] = np.linalg.inv(self.state.ctm)
+        for k in ("lensradius", "focaldistance"):
+            v = params.float(k)
+            if v is not None and (k == "focaldistance" or v > 0):
+                self.note(src, pos, f'Camera parameter "float {k}": depth of field is not supported, ignored '
+                                    '(pinhole camera)')
+        self.unused(params, 'Camera "perspective"')
+
+    def _on_film(self, name, args, params, src, pos):
+        xr, yr = params.int("xresolution", 1280), params.int("yresolution", 720)
+        if xr <= 0 or yr <= 0:
+            raise src.error(pos, f"Film: image size must be positive, got {xr}x{yr}", name)
+        self.film = (xr, yr)
+        params.get("filename")          # the output file is chosen at render time (documented)
+        if args[0] not in ("rgb", "gbuffer", "spectral"):
+            self.note(src, pos, f'Film "{args[0]}": unknown film type, treated as "rgb"')
+        self.unused(params, f'Film "{args[0]}"')
+
+    def _on_integrator(self, name, args, params, src, pos):
+        md = params.int("maxdepth", 5)
+        if md < 0:
+            raise src.error(pos, f"Integrator: maxdepth must be >= 0, got {md}", "maxdepth")
+        self.maxdepth = md
+        if args[0] != "path":
+            self.note(src, pos, f'Integrator "{args[0]}": the method is chosen at render time; only '
+                                '"maxdepth" is used (max_segments = maxdepth + 1)')
+        self.unused(params, f'Integrator "{args[0]}"')
+
+    def _on_ignored(self, name, args, params, src, pos):
+        """Sampler, PixelFilter, ... (_IGNORED_DIRECTIVES): noted with the reason, otherwise ignored."""
+        arg = f' "{args[0]}"' if args and isinstance(args[0], str) else ""
+        self.note(src, pos, f"{name}{arg}: not supported, ignored ({_IGNORED_DIRECTIVES[name]})")
+
+    def _on_medium(self, name, args, params, src, pos):
+        self.note(src, pos, f"{name}: participating media are not supported; rendered without them")
+
+    def _on_include(self, name, args, params, src, pos):
+        """Include / Import: parse the named file here (its relative names resolve from its own folder)."""
+        if self.include_depth > 32:
+            raise src.error(pos, f"{name}: nested too deeply (recursive include?)", args[0])
+        f = self.resolve(args[0], src, pos, f"{name} file")
+        self.include_depth += 1
+        self.parse_file(f, str(f))
+        self.include_depth -= 1
+
+    # materials, textures, lights
+    def _on_texture(self, name, args, params, src, pos):
+        self.texture(args, params, src, pos)
+
+    def _on_material(self, name, args, params, src, pos):
+        self.state.material = self.material(args[0], params, src, pos,
+                                            f"{args[0]}#{len(self.builder.materials)}")
+
+    def _on_make_named_material(self, name, args, params, src, pos):
+        mname = args[0]
+        mtype = params.string("type")
+        if mtype is None:
+            raise src.error(pos, f'MakeNamedMaterial "{mname}": required parameter "string type" is missing',
+                            mname)
+        if mname in self.named_materials:
+            self.note(src, pos, f'MakeNamedMaterial "{mname}": redefined, the last definition is used')
+        self.named_materials[mname] = self.material(mtype, params, src, pos, mname)
+
+    def _on_named_material(self, name, args, params, src, pos):
+        if args[0] not in self.named_materials:
+            raise src.error(pos, f"NamedMaterial: unknown material '{args[0]}' (defined: "
+                                 f"{', '.join(self.named_materials) or 'none'})", args[0])
+        self.state.material = self.named_materials[args[0]]
+
+    def _on_area_light_source(self, name, args, params, src, pos):
+        self.area_light(args[0], params, src, pos)
+
+    def _on_light_source(self, name, args, params, src, pos):
+        if args[0] == "infinite":
+            raise src.error(pos, 'LightSource "infinite" (an environment light) is not supported: '
+                                 'the renderer has only area lights; remove it or replace it with '
+                                 'emitting geometry', args[0])
+        self.note(src, pos, f'LightSource "{args[0]}": only area lights are supported; this light is '
+                            'ignored')
+
+    # shapes and object instancing
+    def _on_object_begin(self, name, args, params, src, pos):
+        if self.current_object is not None:
+            raise src.error(pos, "ObjectBegin inside ObjectBegin", args[0])
+        self.stack.append(("ObjectBegin", self.state.copy()))
+        self.current_object = args[0]
+        self.objects[args[0]] = []
+
+    def _on_object_end(self, name, args, params, src, pos):
+        if self.current_object is None:
+            raise src.error(pos, "ObjectEnd without ObjectBegin", name)
+        self.current_object = None
+        if self.stack and self.stack[-1][0] == "ObjectBegin":
+            self.state = self.stack.pop()[1]
+
+    def _on_object_instance(self, name, args, params, src, pos):
+        if args[0] not in self.objects:
+            raise src.error(pos, f"ObjectInstance: unknown object '{args[0]}'", args[0])
+        for rec in self.objects[args[0]]:
+            s2 = rec.state.copy()
+            s2.ctm = self.state.ctm @ rec.state.ctm
+            self.shape(rec.kind, rec.params, s2, rec.src, rec.pos)
+
+    def _on_shape(self, name, args, params, src, pos):
+        """A shape: added now, or recorded for ObjectInstance inside ObjectBegin / ObjectEnd."""
+        if not self.in_world:
+            raise src.error(pos, "Shape before WorldBegin", args[0])
+        if self.current_object is not None:
+            self.objects[self.current_object].append(_ShapeRec(args[0], params, self.state.copy(), src, pos))
             return
-        if name == "Film":
-            xr, yr = params.int("xresolution", 1280), params.int("yresolution", 720)
-            if xr <= 0 or yr <= 0:
-                raise src.error(pos, f"Film: image size must be positive, got {xr}x{yr}", name)
-            self.film = (xr, yr)
-            params.get("filename")          # the output file is chosen at render time (documented)
-            if args[0] not in ("rgb", "gbuffer", "spectral"):
-                self.note(src, pos, f'Film "{args[0]}": unknown film type, treated as "rgb"')
-            self.unused(params, f'Film "{args[0]}"')
-            return
-        if name == "Integrator":
-            md = params.int("maxdepth", 5)
-            if md < 0:
-                raise src.error(pos, f"Integrator: maxdepth must be >= 0, got {md}", "maxdepth")
-            self.maxdepth = md
-            if args[0] != "path":
-                self.note(src, pos, f'Integrator "{args[0]}": the method is chosen at render time; only '
-                                    '"maxdepth" is used (max_segments = maxdepth + 1)')
-            self.unused(params, f'Integrator "{args[0]}"')
-            return
-        if name in ("Sampler", "PixelFilter", "Accelerator", "ColorSpace", "Option", "Attribute",
-                    "ActiveTransform", "TransformTimes"):
-            what = {"Sampler": "the renderer uses its own sampler",
-                    "PixelFilter": "the film uses a box filter of one pixel",
-                    "Accelerator": "the renderer builds its own BVH",
-                    "ColorSpace": "colours are taken as linear sRGB",
-                    "Option": "ignored", "Attribute": "ignored",
-                    "ActiveTransform": "no motion blur", "TransformTimes": "no motion blur"}[name]
-            arg = f' "{args[0]}"' if args and isinstance(args[0], str) else ""
-            self.note(src, pos, f"{name}{arg}: not supported, ignored ({what})")
-            return
-        if name in ("MakeNamedMedium", "MediumInterface"):
-            self.note(src, pos, f"{name}: participating media are not supported; rendered without them")
-            return
-        if name == "Include" or name == "Import":
-            if self.include_depth > 32:
-                raise src.error(pos, f"{name}: nested too deeply (recursive include?)", args[0])
-            f = self.resolve(args[0], src, pos, f"{name} file")
-            self.include_depth += 1
-            self.parse_file(f, str(f))
-            self.include_depth -= 1
-            return
-        if name == "Texture":
-            self.texture(args, params, src, pos)
-            return
-        if name == "Material":
-            self.state.material = self.material(args[0], params, src, pos, f"{args[0]}#{len(self.materials)}")
-            return
-        if name == "MakeNamedMaterial":
-            mname = args[0]
-            mtype = params.string("type")
-            if mtype is None:
-                raise src.error(pos, f'MakeNamedMaterial "{mname}": required parameter "string type" is missing',
-                                mname)
-            if mname in self.named_materials:
-                self.note(src, pos, f'MakeNamedMaterial "{mname}": redefined, the last definition is used')
-            self.named_materials[mname] = self.material(mtype, params, src, pos, mname)
-            return
-        if name == "NamedMaterial":
-            if args[0] not in self.named_materials:
-                raise src.error(pos, f"NamedMaterial: unknown material '{args[0]}' (defined: "
-                                     f"{', '.join(self.named_materials) or 'none'})", args[0])
-            self.state.material = self.named_materials[args[0]]
-            return
-        if name == "AreaLightSource":
-            self.area_light(args[0], params, src, pos)
-            return
-        if name == "LightSource":
-            if args[0] == "infinite":
-                raise src.error(pos, 'LightSource "infinite" (an environment light) is not supported: '
-                                     'the renderer has only area lights; remove it or replace it with '
-                                     'emitting geometry', args[0])
-            self.note(src, pos, f'LightSource "{args[0]}": only area lights are supported; this light is '
-                                'ignored')
-            return
-        if name == "ObjectBegin":
-            if self.current_object is not None:
-                raise src.error(pos, "ObjectBegin inside ObjectBegin", args[0])
-            self.stack.append(("ObjectBegin", st.copy()))
-            self.current_object = args[0]
-            self.objects[args[0]] = []
-            return
-        if name == "ObjectEnd":
-            if self.current_object is None:
-                raise src.error(pos, "ObjectEnd without ObjectBegin", name)
-            self.current_object = None
-            if self.stack and self.stack[-1][0] == "ObjectBegin":
-                self.state = self.stack.pop()[1]
-            return
-        if name == "ObjectInstance":
-            if args[0] not in self.objects:
-                raise src.error(pos, f"ObjectInstance: unknown object '{args[0]}'", args[0])
-            for rec in self.objects[args[0]]:
-                s2 = rec.state.copy()
-                s2.ctm = st.ctm @ rec.state.ctm
-                self.shape(rec.kind, rec.params, s2, rec.src, rec.pos)
-            return
-        if name == "Shape":
-            if not self.in_world:
-                raise src.error(pos, "Shape before WorldBegin", args[0])
-            if self.current_object is not None:
-                self.objects[self.current_object].append(_ShapeRec(args[0], params, st.copy(), src, pos))
-                return
-            self.shape(args[0], params, st.copy(), src, pos)
-            return
-        raise src.error(pos, f"directive '{name}' is not handled", name)   # pragma: no cover
+        self.shape(args[0], params, self.state.copy(), src, pos)
+
+    DIRECTIVE_HANDLERS = {
+        "Translate": _on_translate, "Scale": _on_scale, "Rotate": _on_rotate, "LookAt": _on_look_at,
+        "Transform": _on_transform, "ConcatTransform": _on_concat_transform, "Identity": _on_identity,
+        "CoordinateSystem": _on_coordinate_system, "CoordSysTransform": _on_coord_sys_transform,
+        "ReverseOrientation": _on_reverse_orientation,
+        "AttributeBegin": _on_block_begin, "TransformBegin": _on_block_begin,
+        "AttributeEnd": _on_block_end, "TransformEnd": _on_block_end,
+        "WorldBegin": _on_world_begin, "WorldEnd": _on_world_end,
+        "Camera": _on_camera, "Film": _on_film, "Integrator": _on_integrator,
+        **dict.fromkeys(_IGNORED_DIRECTIVES, _on_ignored),
+        "MakeNamedMedium": _on_medium, "MediumInterface": _on_medium,
+        "Include": _on_include, "Import": _on_include,
+        "Texture": _on_texture, "Material": _on_material, "MakeNamedMaterial": _on_make_named_material,
+        "NamedMaterial": _on_named_material, "AreaLightSource": _on_area_light_source,
+        "LightSource": _on_light_source,
+        "ObjectBegin": _on_object_begin, "ObjectEnd": _on_object_end, "ObjectInstance": _on_object_instance,
+        "Shape": _on_shape,
+    }
 
     # ------------------------------------------------------------------------------- colours
     def rgb(self, params: Params, name, default=None, src=None, pos=0):
@@ -692,8 +720,8 @@ class _Importer:
             inner, tex, mp = self.reflectance(params, "tex", (1.0, 1.0, 1.0))
             sc = params.float("scale", 1.0)
             if tex >= 0:
-                self.textures.append((self.textures[tex] * sc).astype(np.float32))
-                self.tex_named[tname] = ("image", len(self.textures) - 1, mp)
+                scaled = self.builder.add_texture((self.builder.textures[tex] * sc).astype(np.float32))
+                self.tex_named[tname] = ("image", scaled, mp)
             else:
                 self.tex_named[tname] = ("const", tuple(c * sc for c in inner))
             self.unused(params, f'Texture "{ttype}"')
@@ -738,8 +766,7 @@ class _Importer:
                 img = np.clip(1.0 - img, 0.0, None)
             if scale != 1.0:
                 img = img * scale
-            self.textures.append(np.ascontiguousarray(img, dtype=np.float32))
-            self.tex_cache[key] = len(self.textures) - 1
+            self.tex_cache[key] = self.builder.add_texture(np.ascontiguousarray(img, dtype=np.float32))
         self.tex_named[tname] = ("image", self.tex_cache[key],
                                  None if uvmap == (1.0, 1.0, 0.0, 0.0) else uvmap)
 
@@ -747,8 +774,7 @@ class _Importer:
     def add_material(self, m: Optional[MaterialDesc], uvmap=None) -> Optional[int]:
         if m is None:
             return -1
-        self.materials.append(m)
-        i = len(self.materials) - 1
+        i = self.builder.add_material(m)
         if uvmap is not None:
             self.mat_uvmap[i] = uvmap
         return i
@@ -776,8 +802,7 @@ class _Importer:
                                     'conductor.* parameters (the dielectric coating is dropped)')
             refl = self.rgb(params, pre + "reflectance")
             if refl is not None:
-                r = np.clip(np.asarray(refl, float), 0.0, 0.9999)
-                eta, k = (1.0, 1.0, 1.0), tuple(float(x) for x in 2 * np.sqrt(r) / np.sqrt(1 - r))
+                eta, k = ior_from_reflectance(refl)
                 params.get(pre + "eta"), params.get(pre + "k")
             else:
                 eta = self.rgb(params, pre + "eta", NAMED_SPECTRA["metal-Cu-eta"])
@@ -799,7 +824,7 @@ class _Importer:
             if alpha < 1e-3:
                 self.note(src, pos, f'{what} with roughness {r:g}: a smooth conductor, imported as a "mirror" '
                                     'tinted with its Fresnel reflectance at normal incidence')
-                return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=_f0(eta, k)))
+                return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=normal_incidence_reflectance(eta, k)))
             if alpha > 1.0:
                 self.note(src, pos, f"{what}: GGX alpha {alpha:g} clamped to 1")
                 alpha = 1.0
@@ -989,12 +1014,9 @@ class _Importer:
             self.note(src, pos, 'Shape "sphere": ReverseOrientation on an analytic sphere is not supported '
                                 '(its normal stays outward)')
         c = apply_points(st.ctm, np.zeros(3))
-        self.infos.append(ShapeInfo(label, "sphere", self.n_tri, 0, self.materials[mi].name, False, None))
-        self.spheres.append([*c, r * sc])
-        self.sphere_mat.append(mi)
+        self.builder.add_sphere(c, r * sc, mi, name=label)
 
     def add_tris(self, p, n, uv, st: GState, mi, label, kind, source, src, pos):
-        from ..scene.loader import _drop_degenerate, _clean_normals
         m = st.ctm
         det = np.linalg.det(m[:3, :3])
         if not np.isfinite(det) or abs(det) < 1e-300:
@@ -1022,34 +1044,38 @@ class _Importer:
         p32 = pw.astype(np.float32)
         if not np.isfinite(p32).all():
             raise src.error(pos, f'Shape "{kind}": vertices overflow float32 after the transform', kind)
-        keep = _drop_degenerate(p32) if len(p32) else np.zeros(0, bool)
-        dropped = int(len(keep) - np.count_nonzero(keep))
+        emission, two_sided = st.area if st.area is not None else ((0.0, 0.0, 0.0), False)
+        dropped = self.builder.add_triangles(p32, n, uv, mi, name=label, kind=kind, emission=emission,
+                                             two_sided=two_sided, source=source)
         if dropped:
             if self.dropped[0] == 0:
                 self.dropped[2] = f"{Path(src.label).name}:{src.line(pos)}"
             self.dropped[0] += dropped
             self.dropped[1] += 1
-            p32 = p32[keep]
-            n = None if n is None else n[keep]
-            uv = None if uv is None else uv[keep]
-        t = len(p32)
-        emission = st.area[0] if st.area is not None else (0.0, 0.0, 0.0)
-        self.pos.append(p32)
-        self.nrm.append(np.zeros((t, 3, 3), np.float32) if n is None else _clean_normals(n).astype(np.float32))
-        self.uvs.append(np.zeros((t, 3, 2), np.float32) if uv is None else uv.astype(np.float32))
-        self.tmat.append(np.full(t, mi, np.int32))
-        self.temi.append(np.broadcast_to(np.asarray(emission, np.float32), (t, 3)))
-        self.two.append(np.full(t, st.area is not None and st.area[1], bool))
-        self.infos.append(ShapeInfo(label, kind, self.n_tri, t, self.materials[mi].name,
-                                    t > 0 and max(emission) > 0, source))
-        self.n_tri += t
 
     # --------------------------------------------------------------------------------- build
     def build(self) -> Scene:
+        """The Scene of everything parsed; the warning of what was approximated is given here."""
         if self.stack:
             kind = self.stack[-1][0]
             raise SceneError(f"{kind} without a matching {kind.replace('Begin', 'End')} at the end of the "
                              "file", file=self.label)
+        camera = self.camera_desc()
+        if not self.builder.has_light:
+            raise SceneError("scene has no area light (AreaLightSource \"diffuse\" on a shape): nothing "
+                             "would be lit", file=self.label)
+        if not self.builder.materials:
+            self.current_material(GState())
+        if self.dropped[0]:
+            d, k, loc = self.dropped
+            self.notes[f"{d} degenerate (zero-area) triangle{'s' if d != 1 else ''} dropped, in {k} "
+                       f"shape{'s' if k != 1 else ''}"] = [loc, 1]
+        return self.builder.build(camera, max_segments=self.maxdepth + 1, source=str(self.main),
+                                  warnings=self.import_warnings())
+
+    def camera_desc(self) -> CameraDesc:
+        """The Camera directive's perspective camera (pbrt's default without one) at the Film's size;
+        pbrt's fov is on the shorter image axis, ours vertical."""
         w, h = self.film
         if self.camera is None:
             ctm, fov, src, cpos = np.eye(4), 90.0, None, 0
@@ -1068,48 +1094,24 @@ class _Importer:
         handed = "left" if np.dot(right, np.cross(up, fwd)) > 0 else "right"
         vfov = fov if w >= h else math.degrees(2 * math.atan(math.tan(math.radians(fov) / 2) * h / w))
         fwd_n = fwd / np.linalg.norm(fwd)
-        camera = CameraDesc(origin=origin, target=origin + fwd_n, up=up / np.linalg.norm(up), fov=vfov,
-                            width=int(w), height=int(h), handedness=handed)
+        return CameraDesc(origin=origin, target=origin + fwd_n, up=up / np.linalg.norm(up), fov=vfov,
+                          width=int(w), height=int(h), handedness=handed)
 
-        def cat(parts, shape, dtype):
-            return np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(shape, dtype)
+    def import_warnings(self) -> list:
+        """The one UserWarning listing every unsupported or approximated feature (warned here), as the
+        Scene's ``warnings``."""
+        if not self.notes:
+            return []
+        lines = [f"  - {loc + ': ' if loc else ''}{msg}{f' ({c} times)' if c > 1 else ''}"
+                 for msg, (loc, c) in self.notes.items()]
+        msg = (f"{self.label}: pbrt import: {len(self.notes)} unsupported or approximated "
+               f"feature{'s' if len(self.notes) != 1 else ''}:\n" + "\n".join(lines))
+        warnings.warn(msg, UserWarning, stacklevel=5)
+        return [msg]
 
-        tri_emission = cat(self.temi, (0, 3), np.float32).astype(np.float32)
-        if not np.any(tri_emission.max(axis=1, initial=0.0) > 0):
-            raise SceneError("scene has no area light (AreaLightSource \"diffuse\" on a shape): nothing "
-                             "would be lit", file=self.label)
-        if not self.materials:
-            self.current_material(GState())
-        two = cat(self.two, (0,), bool)
-        if self.dropped[0]:
-            d, k, loc = self.dropped
-            self.notes[f"{d} degenerate (zero-area) triangle{'s' if d != 1 else ''} dropped, in {k} "
-                       f"shape{'s' if k != 1 else ''}"] = [loc, 1]
-        scene_warnings = []
-        if self.notes:
-            lines = [f"  - {loc + ': ' if loc else ''}{msg}{f' ({c} times)' if c > 1 else ''}"
-                     for msg, (loc, c) in self.notes.items()]
-            msg = (f"{self.label}: pbrt import: {len(self.notes)} unsupported or approximated "
-                   f"feature{'s' if len(self.notes) != 1 else ''}:\n" + "\n".join(lines))
-            warnings.warn(msg, UserWarning, stacklevel=4)
-            scene_warnings.append(msg)
-        return Scene(
-            positions=cat(self.pos, (0, 3, 3), np.float32),
-            normals=cat(self.nrm, (0, 3, 3), np.float32),
-            uvs=cat(self.uvs, (0, 3, 2), np.float32),
-            tri_material=cat(self.tmat, (0,), np.int32),
-            tri_emission=tri_emission,
-            spheres=np.asarray(self.spheres, np.float32).reshape(-1, 4),
-            sphere_material=np.asarray(self.sphere_mat, np.int32).reshape(-1),
-            materials=self.materials,
-            camera=camera,
-            max_segments=self.maxdepth + 1,
-            shapes=self.infos,
-            textures=self.textures,
-            tri_two_sided=two if two.any() else None,
-            source=str(self.main),
-            warnings=scene_warnings,
-        )
+
+if set(_Importer.DIRECTIVE_HANDLERS) != set(_DIRECTIVES):      # every parsed directive has a handler
+    raise AssertionError("pbrt: DIRECTIVE_HANDLERS and _DIRECTIVES name different directives")
 
 
 def _tokstr(t: Optional[Token]):

@@ -16,8 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
-from .types import (CameraDesc, MaterialDesc, Scene, ShapeInfo, MAT_CONDUCTOR, MAT_DIELECTRIC,
-                    MAT_DIFFUSE, MAT_MIRROR, MAT_NULL_BSDF)
+from .builder import SceneBuilder
+from .conductors import METAL_IOR
+from .formats import IMPORTERS, SCENE_SUFFIXES
+from .types import (CameraDesc, MaterialDesc, Scene, MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE, MAT_MIRROR,
+                    MAT_NULL_BSDF)
 from .validate import Ctx, check_keys, number, integer, boolean, string, vector, color
 from . import shapes as _shapes
 from . import mesh as _mesh
@@ -38,13 +41,8 @@ IOR_PRESETS = {
     "amber": 1.55, "pet": 1.5750, "diamond": 2.419,
 }
 
-# RGB complex IOR of common metals (eta, k), as used by pbrt-v3 / Mitsuba RGB modes.
-CONDUCTOR_PRESETS = {
-    "Au": ((0.143119, 0.374957, 1.44248), (3.98316, 2.38572, 1.60322)),
-    "Ag": ((0.155265, 0.116723, 0.138342), (4.82835, 3.12225, 2.14696)),
-    "Cu": ((0.200438, 0.924033, 1.10221), (3.91295, 2.45285, 2.14219)),
-    "Al": ((1.65746, 0.880369, 0.521229), (9.22387, 6.26952, 4.837)),
-}
+# The conductor presets of the JSON format (docs/scene-format.md): (eta, k) from the metal table.
+CONDUCTOR_PRESETS = {name: METAL_IOR[name] for name in ("Au", "Ag", "Cu", "Al")}
 
 MATERIAL_KEYS = {
     "diffuse": (("reflectance",), ()),
@@ -96,22 +94,26 @@ def load_scene(path_or_dict, assets=None, *, camera=None) -> Scene:
         path = Path(path_or_dict)
         ext = path.suffix.lower()
         if path.is_dir():
-            found = sorted(p.name for p in path.iterdir() if p.suffix.lower() in (".json", ".pbrt", ".gltf", ".glb"))
-            raise SceneError("is a folder, not a scene file (a .json, .pbrt, .gltf or .glb file"
+            found = sorted(p.name for p in path.iterdir() if p.suffix.lower() in SCENE_SUFFIXES)
+            raise SceneError(f"is a folder, not a scene file ({_suffix_list()} file"
                              + (f"; this folder has: {', '.join(found[:5])}" if found else "") + ")",
                              file=str(path_or_dict))
-        if ext == ".pbrt":            # docs/formats.md
-            from ..interop.pbrt import load_pbrt
-            return _benchmark_sidecar(load_pbrt(path, assets=assets), path)
-        if ext in (".gltf", ".glb"):
-            from ..interop.gltf import load_gltf
-            return _benchmark_sidecar(load_gltf(path, assets=assets, camera=camera), path)
+        if ext in IMPORTERS:
+            importer = IMPORTERS[ext]
+            options = {"camera": camera}            # the keyword arguments an importer may take
+            scene = importer.load()(path, assets=assets, **{k: options[k] for k in importer.options})
+            return _benchmark_sidecar(scene, path)
         label = str(path_or_dict)
         data = _read_json(path, label)
         scene_dir, source = path.parent if str(path.parent) else Path("."), str(path)
     else:
         raise TypeError(f"load_scene: expected a path or a dict, got {type(path_or_dict).__name__}")
     return _build(Ctx(label), data, scene_dir, source, assets)
+
+
+def _suffix_list() -> str:
+    """The suffixes load_scene reads, in words: 'a .json, .pbrt, .gltf or .glb'."""
+    return "a " + ", ".join(SCENE_SUFFIXES[:-1]) + " or " + SCENE_SUFFIXES[-1]
 
 
 def sidecar_path(path) -> Path:
@@ -243,35 +245,11 @@ def _integrator(ctx: Ctx, d):
     return max_seg, rr
 
 
-def _drop_degenerate(p32: np.ndarray):
-    """Mask of the triangles that keep a non-zero area in float32 (what the renderer sees).
-    Tolerance: twice the area <= 1e-12 * (bbox diagonal)^2, or the corners are collinear up to
-    float32 rounding (|e1 x e2| <= 4 eps32 |e1| |e2|)."""
-    p = p32.astype(np.float64)
-    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
-    c = np.linalg.norm(np.cross(e1, e2), axis=1)
-    flat = p.reshape(-1, 3)
-    diag2 = float(np.sum((flat.max(axis=0) - flat.min(axis=0)) ** 2)) if len(flat) else 0.0
-    tol = np.maximum(1e-12 * diag2, 4 * np.finfo(np.float32).eps
-                     * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1))
-    return c > tol
-
-
-def _clean_normals(n: np.ndarray) -> np.ndarray:
-    """Normalise shading normals; a triangle with any zero/non-finite corner normal gets an all-zero
-    row (= use the geometric normal)."""
-    length = np.linalg.norm(n, axis=2, keepdims=True)
-    ok = np.isfinite(length) & (length > 1e-20)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n = n / np.where(ok, length, 1.0)
-    good = ok.all(axis=(1, 2))
-    n[~good] = 0.0
-    return n
-
-
 # ------------------------------------------------------------------------------------------- scene
 
 def _build(ctx: Ctx, data, scene_dir: Path, source, assets) -> Scene:
+    """A validated scene description -> `Scene`: the camera and settings, the materials, then the shapes
+    in order, through the scene builder."""
     check_keys(ctx, data, "", TOP_KEYS, required=("camera", "materials", "shapes"))
     if "description" in data and not isinstance(data["description"], str):
         raise ctx.error("expected a string", "description")
@@ -279,123 +257,116 @@ def _build(ctx: Ctx, data, scene_dir: Path, source, assets) -> Scene:
     max_seg, rr = _integrator(ctx, data.get("integrator", {}))
     caustic_crop = _benchmark(ctx, data["benchmark"], camera) if "benchmark" in data else None
 
-    mats = data["materials"]
-    if not isinstance(mats, dict) or not mats:
-        raise ctx.error("expected a non-empty object {name: material}", "materials")
-    materials = [_material(ctx, name, m) for name, m in mats.items()]
-    mat_index = {m.name: i for i, m in enumerate(materials)}
-
-    asset_paths = data.get("asset_paths", [])
-    if not isinstance(asset_paths, list):
-        raise ctx.error(f"expected a list of folders, got {asset_paths!r}", "asset_paths")
-    asset_dirs = [scene_dir / Path(string(ctx, a, f"asset_paths[{i}]")).expanduser()
-                  for i, a in enumerate(asset_paths)]
-    folders = _mesh.search_folders(assets, asset_dirs, scene_dir)
+    builder = SceneBuilder()
+    for m in _materials(ctx, data["materials"]):
+        builder.add_material(m)
+    mat_index = {m.name: i for i, m in enumerate(builder.materials)}
+    folders = _mesh.search_folders(assets, _asset_dirs(ctx, data.get("asset_paths", []), scene_dir), scene_dir)
 
     shape_list = data["shapes"]
     if not isinstance(shape_list, list) or not shape_list:
         raise ctx.error("expected a non-empty list of shapes", "shapes")
-
-    pos, nrm, uvs, tmat, temi = [], [], [], [], []
-    spheres, sphere_mat = [], []
-    infos, scene_warnings, names = [], [], set()
-    n_tri = 0
+    scene_warnings, names = [], set()
     for i, s in enumerate(shape_list):
-        f = f"shapes[{i}]"
-        if not isinstance(s, dict):
-            raise ctx.error(f"expected an object with a 'type', got {s!r}", f)
-        kind = s.get("type")
-        if kind is None:
-            raise ctx.error(f"required field is missing (one of: {', '.join(_shapes.SHAPE_KEYS)})", f + ".type")
-        if kind not in _shapes.SHAPE_KEYS:
-            raise ctx.error(f"unknown shape type {kind!r} (known: {', '.join(_shapes.SHAPE_KEYS)})", f + ".type")
-        req, opt = _shapes.SHAPE_KEYS[kind]
-        extra = () if kind == "sphere" else _shapes.TRIANGLE_KEYS
-        check_keys(ctx, s, f, _shapes.COMMON_KEYS + req + opt + extra, required=("material",) + req)
-        name = string(ctx, s["name"], f + ".name") if "name" in s else f"{kind}_{i}"
-        if name in names:
-            raise ctx.error(f"duplicate shape name '{name}'", f + ".name")
-        names.add(name)
-        label = f"'{name}' ({f})"
-        shape_ctx = ctx.for_shape(name)
-        mname = s["material"]
-        if not isinstance(mname, str) or mname not in mat_index:
-            raise ctx.error(f"unknown material {mname!r} (known: {', '.join(mat_index)})", f + ".material")
-        mi = mat_index[mname]
-        emission = color(shape_ctx, s["emission"], f + ".emission", lo=0.0) if "emission" in s else (0.0, 0.0, 0.0)
-        xf = parse_transform(shape_ctx, s["transform"], f + ".transform") if "transform" in s else None
-
-        if kind == "sphere":
-            if "emission" in s:
-                raise ctx.error("emission on an analytic sphere is not supported (area lights are "
-                                "triangles: use a 'mesh' sphere, or a 'quad')", f + ".emission")
-            center, radius = _shapes.build_sphere(shape_ctx, s, f)
-            if xf is not None:
-                sc = similarity_scale(xf)
-                if sc is None:
-                    raise ctx.error("an analytic sphere only supports translate, rotate and uniform "
-                                    "scale (this transform shears or scales non-uniformly)", f + ".transform")
-                center, radius = apply_points(xf, center), radius * sc
-            infos.append(ShapeInfo(name, kind, n_tri, 0, mname, False, None))
-            spheres.append([*center, radius])
-            sphere_mat.append(mi)
-            continue
-
-        if kind == "mesh":
-            fname = string(ctx, s["file"], f + ".file")
-            smooth = boolean(ctx, s["smooth"], f + ".smooth") if "smooth" in s else None
-            fpath = _mesh.resolve(ctx, fname, folders, f + ".file")
-            tris = _mesh.load_mesh(ctx, fpath, f + ".file", label, smooth)
-        else:
-            tris = _shapes.BUILDERS[kind](shape_ctx, s, f)
-        if "flip_normals" in s and boolean(ctx, s["flip_normals"], f + ".flip_normals"):
-            tris = _shapes.flip(tris)
-        p, n, uv = tris.positions, tris.normals, tris.uvs
-        if xf is not None:
-            p, n, uv = apply_to_triangles(xf, p, n, uv)
-        p32 = p.astype(np.float32)
-        if not np.isfinite(p32).all():
-            raise ctx.error(f"shape {label}: vertices overflow float32 after the transform", f)
-        keep = _drop_degenerate(p32)
-        dropped = int(len(keep) - np.count_nonzero(keep))
-        if dropped:
-            msg = (f"{ctx.file}: shape {label}: dropped {dropped} degenerate (zero-area) triangle"
-                   f"{'s' if dropped != 1 else ''} of {len(keep)}")
+        msg = _add_shape(ctx, builder, i, s, mat_index, folders, names)
+        if msg:
             warnings.warn(msg, UserWarning, stacklevel=3)
             scene_warnings.append(msg)
-            p32 = p32[keep]
-            n = None if n is None else n[keep]
-            uv = None if uv is None else uv[keep]
-        t = len(p32)
-        pos.append(p32)
-        nrm.append(np.zeros((t, 3, 3), np.float32) if n is None else _clean_normals(n).astype(np.float32))
-        uvs.append(np.zeros((t, 3, 2), np.float32) if uv is None else uv.astype(np.float32))
-        tmat.append(np.full(t, mi, np.int32))
-        temi.append(np.broadcast_to(np.asarray(emission, np.float32), (t, 3)))
-        infos.append(ShapeInfo(name, kind, n_tri, t, mname, t > 0 and max(emission) > 0, tris.source))
-        n_tri += t
 
-    def cat(parts, shape, dtype):
-        return np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(shape, dtype)
-
-    tri_emission = cat(temi, (0, 3), np.float32)
-    if not np.any(tri_emission.max(axis=1, initial=0.0) > 0):
+    if not builder.has_light:
         raise ctx.error("scene has no light: give at least one triangle shape (quad, mesh, ...) an "
                         "'emission' with positive radiance", "shapes")
-    return Scene(
-        positions=cat(pos, (0, 3, 3), np.float32),
-        normals=cat(nrm, (0, 3, 3), np.float32),
-        uvs=cat(uvs, (0, 3, 2), np.float32),
-        tri_material=cat(tmat, (0,), np.int32),
-        tri_emission=tri_emission.astype(np.float32),
-        spheres=np.asarray(spheres, np.float32).reshape(-1, 4),
-        sphere_material=np.asarray(sphere_mat, np.int32).reshape(-1),
-        materials=materials,
-        camera=camera,
-        max_segments=max_seg,
-        rr_start=rr,
-        shapes=infos,
-        source=source,
-        warnings=scene_warnings,
-        caustic_crop=caustic_crop,
-    )
+    return builder.build(camera, max_segments=max_seg, rr_start=rr, source=source, warnings=scene_warnings,
+                         caustic_crop=caustic_crop)
+
+
+def _materials(ctx: Ctx, mats) -> list:
+    """'materials': {name: material} -> [MaterialDesc] in the file's order."""
+    if not isinstance(mats, dict) or not mats:
+        raise ctx.error("expected a non-empty object {name: material}", "materials")
+    return [_material(ctx, name, m) for name, m in mats.items()]
+
+
+def _asset_dirs(ctx: Ctx, asset_paths, scene_dir: Path) -> list:
+    """'asset_paths': folders relative to the scene file's folder."""
+    if not isinstance(asset_paths, list):
+        raise ctx.error(f"expected a list of folders, got {asset_paths!r}", "asset_paths")
+    return [scene_dir / Path(string(ctx, a, f"asset_paths[{i}]")).expanduser() for i, a in enumerate(asset_paths)]
+
+
+def _shape_kind(ctx: Ctx, s, f: str) -> str:
+    """Check a shape entry's 'type' and its keys; returns the type."""
+    if not isinstance(s, dict):
+        raise ctx.error(f"expected an object with a 'type', got {s!r}", f)
+    kind = s.get("type")
+    if kind is None:
+        raise ctx.error(f"required field is missing (one of: {', '.join(_shapes.SHAPE_KEYS)})", f + ".type")
+    if kind not in _shapes.SHAPE_KEYS:
+        raise ctx.error(f"unknown shape type {kind!r} (known: {', '.join(_shapes.SHAPE_KEYS)})", f + ".type")
+    req, opt = _shapes.SHAPE_KEYS[kind]
+    extra = () if kind == "sphere" else _shapes.TRIANGLE_KEYS
+    check_keys(ctx, s, f, _shapes.COMMON_KEYS + req + opt + extra, required=("material",) + req)
+    return kind
+
+
+def _add_shape(ctx: Ctx, builder: SceneBuilder, i: int, s, mat_index: dict, folders, names: set):
+    """Add 'shapes[i]' to the builder; returns the warning about its dropped triangles, or None."""
+    f = f"shapes[{i}]"
+    kind = _shape_kind(ctx, s, f)
+    name = string(ctx, s["name"], f + ".name") if "name" in s else f"{kind}_{i}"
+    if name in names:
+        raise ctx.error(f"duplicate shape name '{name}'", f + ".name")
+    names.add(name)
+    shape_ctx = ctx.for_shape(name)
+    mname = s["material"]
+    if not isinstance(mname, str) or mname not in mat_index:
+        raise ctx.error(f"unknown material {mname!r} (known: {', '.join(mat_index)})", f + ".material")
+    emission = color(shape_ctx, s["emission"], f + ".emission", lo=0.0) if "emission" in s else (0.0, 0.0, 0.0)
+    xf = parse_transform(shape_ctx, s["transform"], f + ".transform") if "transform" in s else None
+    if kind == "sphere":
+        if "emission" in s:
+            raise ctx.error("emission on an analytic sphere is not supported (area lights are "
+                            "triangles: use a 'mesh' sphere, or a 'quad')", f + ".emission")
+        center, radius = _sphere(ctx, shape_ctx, s, f, xf)
+        builder.add_sphere(center, radius, mat_index[mname], name=name)
+        return None
+    label = f"'{name}' ({f})"
+    tris = _triangles(ctx, shape_ctx, s, f, kind, folders, label)
+    p, n, uv = tris.positions, tris.normals, tris.uvs
+    if xf is not None:
+        p, n, uv = apply_to_triangles(xf, p, n, uv)
+    p32 = p.astype(np.float32)
+    if not np.isfinite(p32).all():
+        raise ctx.error(f"shape {label}: vertices overflow float32 after the transform", f)
+    dropped = builder.add_triangles(p32, n, uv, mat_index[mname], name=name, kind=kind, emission=emission,
+                                    source=tris.source)
+    if not dropped:
+        return None
+    return (f"{ctx.file}: shape {label}: dropped {dropped} degenerate (zero-area) triangle"
+            f"{'s' if dropped != 1 else ''} of {len(p32)}")
+
+
+def _sphere(ctx: Ctx, shape_ctx: Ctx, s, f: str, xf):
+    """An analytic sphere's world-space (centre, radius); its transform must be a similarity."""
+    center, radius = _shapes.build_sphere(shape_ctx, s, f)
+    if xf is None:
+        return center, radius
+    sc = similarity_scale(xf)
+    if sc is None:
+        raise ctx.error("an analytic sphere only supports translate, rotate and uniform "
+                        "scale (this transform shears or scales non-uniformly)", f + ".transform")
+    return apply_points(xf, center), radius * sc
+
+
+def _triangles(ctx: Ctx, shape_ctx: Ctx, s, f: str, kind: str, folders, label: str) -> _shapes.Tris:
+    """A triangle shape's triangles in object space: a mesh file or a built-in shape, flipped if asked."""
+    if kind == "mesh":
+        fname = string(ctx, s["file"], f + ".file")
+        smooth = boolean(ctx, s["smooth"], f + ".smooth") if "smooth" in s else None
+        fpath = _mesh.resolve(ctx, fname, folders, f + ".file")
+        tris = _mesh.load_mesh(ctx, fpath, f + ".file", label, smooth)
+    else:
+        tris = _shapes.BUILDERS[kind](shape_ctx, s, f)
+    if "flip_normals" in s and boolean(ctx, s["flip_normals"], f + ".flip_normals"):
+        tris = _shapes.flip(tris)
+    return tris
