@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
+from ..imageio import srgb_to_linear
 from ..scene.builder import SceneBuilder
 from ..scene.conductors import ior_from_reflectance
 from ..scene.mesh import search_folders
@@ -210,7 +211,7 @@ class _Reader:
         a = np.asarray(px, np.float64).reshape(spec.height, spec.width, spec.nchannels)
         a = a[:, :, :3] if spec.nchannels >= 3 else np.repeat(a[:, :, :1], 3, axis=2)
         if fmt not in ("float", "half", "double"):
-            a = np.where(a <= 0.04045, a / 12.92, np.power((a + 0.055) / 1.055, 2.4))
+            a = srgb_to_linear(a)
         return a
 
 

@@ -34,10 +34,12 @@ from typing import Optional
 import numpy as np
 
 from ..errors import SceneError
+from ..imageio import srgb_to_linear
 from ..scene.builder import SceneBuilder
 from ..scene.conductors import METAL_IOR, ior_from_reflectance, normal_incidence_reflectance
-from ..scene.mesh import search_folders
+from ..scene.mesh import load_mesh, search_folders
 from ..scene.types import CameraDesc, MaterialDesc, Scene, MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE, MAT_MIRROR
+from ..scene.validate import Ctx
 from ..scene.transform import rotate as _rotate, apply_points, apply_normals, similarity_scale
 from .pbrt_tokenizer import Token, Source, tokenize
 
@@ -324,6 +326,7 @@ class _Importer:
 
     # --------------------------------------------------------------------------------- parse
     def parse_file(self, path: Path, label: str):
+        """Tokenize a file and apply its directives in order (Include / Import recurse here)."""
         try:
             text = path.read_text(encoding="utf-8", errors="replace")
         except FileNotFoundError:
@@ -340,67 +343,73 @@ class _Importer:
             name = t.value
             if name not in _DIRECTIVES:
                 raise src.error(t.pos, f"unknown directive '{name}'", name)
-            i += 1
-            args = []
-            for spec in _DIRECTIVES[name]:
-                if spec in ("s", "s?"):
-                    if i < n and toks[i].kind == "string":
-                        args.append(toks[i].value)
-                        i += 1
-                    elif i < n and toks[i].kind == "array" and isinstance(toks[i].value, list) \
-                            and len(toks[i].value) == 1 and isinstance(toks[i].value[0], str):
-                        args.append(toks[i].value[0])
-                        i += 1
-                    elif spec == "s":
-                        got = toks[i] if i < n else None
-                        raise src.error(got.pos if got else t.pos, f"{name}: expected a quoted string argument",
-                                        _tokstr(got) if got else name)
-                elif spec == "w":
-                    if i < n and toks[i].kind == "word":
-                        args.append(toks[i].value)
-                        i += 1
-                    else:
-                        raise src.error(t.pos, f"{name}: expected a word argument", name)
-                else:
-                    vals, i = self._numbers(src, toks, i, spec, name, t)
-                    args.append(vals)
+            args, i = self._arguments(src, toks, i + 1, name, t)
             params = []
             if name == "Option" or name not in _NO_PARAMS:
                 while i < n and toks[i].kind == "string":
-                    decl = toks[i]
-                    parts = decl.value.split()
-                    if len(parts) != 2:
-                        raise src.error(decl.pos, f"{name}: expected a parameter declaration \"type name\"",
-                                        decl.value)
-                    ptype = _TYPE_ALIASES.get(parts[0], parts[0])
-                    if ptype not in _PARAM_TYPES:
-                        raise src.error(decl.pos, f"{name}: unknown parameter type '{parts[0]}'", decl.value)
-                    if i + 1 >= n:
-                        raise src.error(decl.pos, f"{name}: parameter \"{decl.value}\" has no value", decl.value)
-                    v = toks[i + 1]
-                    if v.kind == "array":
-                        vals = v.value
-                    elif v.kind == "string":
-                        vals = [v.value]
-                    else:
-                        if v.value in ("true", "false"):
-                            vals = [v.value]
-                        else:
-                            try:
-                                vals = np.array([float(v.value)])
-                            except ValueError:
-                                raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected a value",
-                                                v.value) from None
-                    if ptype in ("string", "texture", "bool") and isinstance(vals, np.ndarray) and vals.size:
-                        raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected "
-                                        f"{'true/false' if ptype == 'bool' else 'a quoted string'}", _tokstr(v))
-                    if isinstance(vals, list) and ptype in ("string", "texture"):
-                        if any(not isinstance(x, str) for x in vals):
-                            raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected quoted strings",
-                                            _tokstr(v))
-                    params.append(Param(ptype, parts[1], vals, decl.pos, src))
+                    params.append(self._parameter(src, toks, i, name))
                     i += 2
             self.directive(name, args, Params(name, params), src, t.pos)
+
+    def _arguments(self, src, toks, i, name, t):
+        """The positional arguments of directive ``name`` (token ``t``) from token i on, as its
+        _DIRECTIVES entry says; returns (args, index of the next token)."""
+        n = len(toks)
+        args = []
+        for spec in _DIRECTIVES[name]:
+            if spec in ("s", "s?"):
+                if i < n and toks[i].kind == "string":
+                    args.append(toks[i].value)
+                    i += 1
+                elif i < n and toks[i].kind == "array" and isinstance(toks[i].value, list) \
+                        and len(toks[i].value) == 1 and isinstance(toks[i].value[0], str):
+                    args.append(toks[i].value[0])
+                    i += 1
+                elif spec == "s":
+                    got = toks[i] if i < n else None
+                    raise src.error(got.pos if got else t.pos, f"{name}: expected a quoted string argument",
+                                    _tokstr(got) if got else name)
+            elif spec == "w":
+                if i < n and toks[i].kind == "word":
+                    args.append(toks[i].value)
+                    i += 1
+                else:
+                    raise src.error(t.pos, f"{name}: expected a word argument", name)
+            else:
+                vals, i = self._numbers(src, toks, i, spec, name, t)
+                args.append(vals)
+        return args, i
+
+    def _parameter(self, src, toks, i, name) -> Param:
+        """The parameter whose declaration ("type name") is token i and whose value is token i + 1."""
+        decl = toks[i]
+        parts = decl.value.split()
+        if len(parts) != 2:
+            raise src.error(decl.pos, f"{name}: expected a parameter declaration \"type name\"", decl.value)
+        ptype = _TYPE_ALIASES.get(parts[0], parts[0])
+        if ptype not in _PARAM_TYPES:
+            raise src.error(decl.pos, f"{name}: unknown parameter type '{parts[0]}'", decl.value)
+        if i + 1 >= len(toks):
+            raise src.error(decl.pos, f"{name}: parameter \"{decl.value}\" has no value", decl.value)
+        v = toks[i + 1]
+        if v.kind == "array":
+            vals = v.value
+        elif v.kind == "string":
+            vals = [v.value]
+        elif v.value in ("true", "false"):
+            vals = [v.value]
+        else:
+            try:
+                vals = np.array([float(v.value)])
+            except ValueError:
+                raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected a value", v.value) from None
+        if ptype in ("string", "texture", "bool") and isinstance(vals, np.ndarray) and vals.size:
+            raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected "
+                            f"{'true/false' if ptype == 'bool' else 'a quoted string'}", _tokstr(v))
+        if isinstance(vals, list) and ptype in ("string", "texture"):
+            if any(not isinstance(x, str) for x in vals):
+                raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected quoted strings", _tokstr(v))
+        return Param(ptype, parts[1], vals, decl.pos, src)
 
     def _numbers(self, src, toks, i, count, name, t):
         vals = []
@@ -702,6 +711,7 @@ class _Importer:
 
     # ------------------------------------------------------------------------------ textures
     def texture(self, args, params: Params, src: Source, pos: int):
+        """Texture "name" "class" "type": a named constant colour or image for reflectance parameters."""
         tname, tclass, ttype = args
         if tclass not in ("spectrum", "float", "color"):
             raise src.error(pos, f'Texture "{tname}": the class must be "spectrum" or "float", got "{tclass}"',
@@ -732,6 +742,11 @@ class _Importer:
             params.items.clear()
             self.tex_named[tname] = ("const", (0.5, 0.5, 0.5))
             return
+        self.tex_named[tname] = self.image_texture(tname, params, src, pos)
+
+    def image_texture(self, tname, params: Params, src: Source, pos: int):
+        """Texture "imagemap" -> ("image", texture index, uv mapping or None); a missing file (noted)
+        -> ("const", 0.5 grey). Each (file, encoding, scale, invert) is read once."""
         fname = params.string("filename")
         if fname is None:
             raise src.error(pos, f'Texture "{tname}": required parameter "string filename" is missing', tname)
@@ -757,8 +772,7 @@ class _Importer:
         if f is None:
             self.note(src, pos, f'Texture "{tname}": image file "{fname}" not found; replaced by a constant '
                                 '0.5 grey')
-            self.tex_named[tname] = ("const", (0.5, 0.5, 0.5))
-            return
+            return ("const", (0.5, 0.5, 0.5))
         key = (os.path.abspath(f), encoding, scale, invert)
         if key not in self.tex_cache:
             img = _read_texture(f, encoding, src, pos)
@@ -767,8 +781,7 @@ class _Importer:
             if scale != 1.0:
                 img = img * scale
             self.tex_cache[key] = self.builder.add_texture(np.ascontiguousarray(img, dtype=np.float32))
-        self.tex_named[tname] = ("image", self.tex_cache[key],
-                                 None if uvmap == (1.0, 1.0, 0.0, 0.0) else uvmap)
+        return ("image", self.tex_cache[key], None if uvmap == (1.0, 1.0, 0.0, 0.0) else uvmap)
 
     # ----------------------------------------------------------------------------- materials
     def add_material(self, m: Optional[MaterialDesc], uvmap=None) -> Optional[int]:
@@ -780,102 +793,132 @@ class _Importer:
         return i
 
     def material(self, mtype, params: Params, src: Source, pos: int, name: str) -> int:
+        """A Material / MakeNamedMaterial of type ``mtype`` -> a material index (-1: shapes using it are
+        skipped): its handler in MATERIAL_HANDLERS; an unknown type becomes a 0.5 grey diffuse."""
+        handler = self.MATERIAL_HANDLERS.get(mtype, _Importer._unsupported_material)
+        return handler(self, mtype, params, src, pos, name)
+
+    def _diffuse_material(self, mtype, params, src, pos, name):
+        key = "reflectance" if mtype == "diffuse" else "Kd"
+        rgb, tex, mp = self.reflectance(params, key, (0.5, 0.5, 0.5))
+        if mtype == "matte":
+            params.get("sigma")
+        self.unused(params, f'Material "{mtype}"')
+        return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=_clamp01(rgb), texture=tex), mp)
+
+    def _layered_as_diffuse(self, mtype, params, src, pos, name):
+        """coateddiffuse, plastic, ...: the diffuse base layer only."""
+        key = "reflectance" if mtype in ("coateddiffuse", "diffusetransmission") else "Kd"
+        rgb, tex, mp = self.reflectance(params, key, (0.5, 0.5, 0.5))
+        self.note(src, pos, f'Material "{mtype}": approximated as "diffuse" with its {key} (the coating / '
+                            'specular layer / transmission is dropped)')
+        params.items.clear()
+        return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=_clamp01(rgb), texture=tex), mp)
+
+    def _conductor_material(self, mtype, params, src, pos, name):
+        """conductor, metal (pbrt-v3) and coatedconductor (its conductor.* parameters): GGX with the
+        (eta, k) or the reflectance given; effectively smooth (alpha < 1e-3) -> a tinted mirror."""
         what = f'Material "{mtype}"'
-        if mtype in ("diffuse", "matte"):
-            key = "reflectance" if mtype == "diffuse" else "Kd"
-            rgb, tex, mp = self.reflectance(params, key, (0.5, 0.5, 0.5))
-            if mtype == "matte":
-                params.get("sigma")
-            self.unused(params, what)
-            return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=_clamp01(rgb), texture=tex), mp)
-        if mtype in ("coateddiffuse", "plastic", "substrate", "uber", "translucent", "diffusetransmission"):
-            key = "reflectance" if mtype in ("coateddiffuse", "diffusetransmission") else "Kd"
-            rgb, tex, mp = self.reflectance(params, key, (0.5, 0.5, 0.5))
-            self.note(src, pos, f'Material "{mtype}": approximated as "diffuse" with its {key} (the coating / '
-                                'specular layer / transmission is dropped)')
+        pre = "conductor." if mtype == "coatedconductor" else ""
+        if mtype == "coatedconductor":
+            self.note(src, pos, 'Material "coatedconductor": approximated as "conductor" with its '
+                                'conductor.* parameters (the dielectric coating is dropped)')
+        refl = self.rgb(params, pre + "reflectance")
+        if refl is not None:
+            eta, k = ior_from_reflectance(refl)
+            params.get(pre + "eta"), params.get(pre + "k")
+        else:
+            eta = self.rgb(params, pre + "eta", NAMED_SPECTRA["metal-Cu-eta"])
+            k = self.rgb(params, pre + "k", NAMED_SPECTRA["metal-Cu-k"])
+        rough = params.float(pre + "roughness", 0.0 if mtype != "metal" else 0.01)
+        ur = params.float(pre + "uroughness", rough)
+        vr = params.float(pre + "vroughness", rough)
+        remap = params.bool("remaproughness", True)
+        if ur != vr:
+            self.note(src, pos, f'{what}: anisotropic roughness (uroughness {ur:g} != vroughness {vr:g}) '
+                                'replaced by their mean (isotropic GGX)')
+        r = 0.5 * (ur + vr)
+        if r < 0:
+            raise src.error(pos, f"{what}: roughness must be >= 0, got {r:g}", "roughness")
+        alpha = math.sqrt(r) if remap else r
+        if mtype == "coatedconductor":
             params.items.clear()
-            return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=_clamp01(rgb), texture=tex), mp)
-        if mtype in ("conductor", "metal", "coatedconductor"):
-            pre = "conductor." if mtype == "coatedconductor" else ""
-            if mtype == "coatedconductor":
-                self.note(src, pos, 'Material "coatedconductor": approximated as "conductor" with its '
-                                    'conductor.* parameters (the dielectric coating is dropped)')
-            refl = self.rgb(params, pre + "reflectance")
-            if refl is not None:
-                eta, k = ior_from_reflectance(refl)
-                params.get(pre + "eta"), params.get(pre + "k")
-            else:
-                eta = self.rgb(params, pre + "eta", NAMED_SPECTRA["metal-Cu-eta"])
-                k = self.rgb(params, pre + "k", NAMED_SPECTRA["metal-Cu-k"])
-            rough = params.float(pre + "roughness", 0.0 if mtype != "metal" else 0.01)
-            ur = params.float(pre + "uroughness", rough)
-            vr = params.float(pre + "vroughness", rough)
-            remap = params.bool("remaproughness", True)
-            if ur != vr:
-                self.note(src, pos, f'{what}: anisotropic roughness (uroughness {ur:g} != vroughness {vr:g}) '
-                                    'replaced by their mean (isotropic GGX)')
-            r = 0.5 * (ur + vr)
-            if r < 0:
-                raise src.error(pos, f"{what}: roughness must be >= 0, got {r:g}", "roughness")
-            alpha = math.sqrt(r) if remap else r
-            if mtype == "coatedconductor":
-                params.items.clear()
-            self.unused(params, what)
-            if alpha < 1e-3:
-                self.note(src, pos, f'{what} with roughness {r:g}: a smooth conductor, imported as a "mirror" '
-                                    'tinted with its Fresnel reflectance at normal incidence')
-                return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=normal_incidence_reflectance(eta, k)))
-            if alpha > 1.0:
-                self.note(src, pos, f"{what}: GGX alpha {alpha:g} clamped to 1")
-                alpha = 1.0
-            return self.add_material(MaterialDesc(name, MAT_CONDUCTOR, albedo=(1.0, 1.0, 1.0), alpha=alpha,
-                                                  eta=tuple(float(x) for x in eta), k=tuple(float(x) for x in k)))
-        if mtype in ("dielectric", "glass", "thindielectric"):
-            key = "eta" if mtype != "glass" or "eta" in params else "index"
-            p = params.items.get(key)
-            if p is not None and p.type == "spectrum":
-                rgb = self.rgb(params, key)
-                eta = float(np.mean(rgb))
-                if max(rgb) - min(rgb) > 1e-6:
-                    self.note(src, pos, f"{what}: a dispersive eta is replaced by its mean {eta:g}")
-            else:
-                eta = params.float(key, 1.5)
-            rough = params.float("roughness", 0.0)
-            ur, vr = params.float("uroughness", rough), params.float("vroughness", rough)
-            params.get("remaproughness")
-            if mtype == "glass":
-                params.get("Kr"), params.get("Kt")
-            if max(ur, vr) > 0:
-                self.note(src, pos, f"{what}: rough dielectrics are not supported; imported as smooth glass")
-            if mtype == "thindielectric":
-                self.note(src, pos, 'Material "thindielectric": imported as a (thick) smooth "dielectric"')
-            self.unused(params, what)
-            if not eta > 0:
-                raise src.error(pos, f"{what}: eta must be > 0, got {eta:g}", "eta")
-            if eta == 1.0:
-                self.note(src, pos, f"{what} with eta 1: an invisible interface; shapes using it are skipped")
-                return self.add_material(None)
-            return self.add_material(MaterialDesc(name, MAT_DIELECTRIC, albedo=(1.0, 1.0, 1.0), ior=eta))
-        if mtype == "mirror":
-            rgb = self.rgb(params, "Kr", (0.9, 0.9, 0.9))
-            self.unused(params, what)
-            return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=_clamp01(rgb)))
-        if mtype in ("interface", "", "none"):
-            self.note(src, pos, f'Material "{mtype}": a medium boundary; shapes using it are skipped (no media)')
-            params.items.clear()
+        self.unused(params, what)
+        if alpha < 1e-3:
+            self.note(src, pos, f'{what} with roughness {r:g}: a smooth conductor, imported as a "mirror" '
+                                'tinted with its Fresnel reflectance at normal incidence')
+            return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=normal_incidence_reflectance(eta, k)))
+        if alpha > 1.0:
+            self.note(src, pos, f"{what}: GGX alpha {alpha:g} clamped to 1")
+            alpha = 1.0
+        return self.add_material(MaterialDesc(name, MAT_CONDUCTOR, albedo=(1.0, 1.0, 1.0), alpha=alpha,
+                                              eta=tuple(float(x) for x in eta), k=tuple(float(x) for x in k)))
+
+    def _dielectric_material(self, mtype, params, src, pos, name):
+        """dielectric, glass (pbrt-v3), thindielectric: a smooth dielectric with the mean eta."""
+        what = f'Material "{mtype}"'
+        key = "eta" if mtype != "glass" or "eta" in params else "index"
+        p = params.items.get(key)
+        if p is not None and p.type == "spectrum":
+            rgb = self.rgb(params, key)
+            eta = float(np.mean(rgb))
+            if max(rgb) - min(rgb) > 1e-6:
+                self.note(src, pos, f"{what}: a dispersive eta is replaced by its mean {eta:g}")
+        else:
+            eta = params.float(key, 1.5)
+        rough = params.float("roughness", 0.0)
+        ur, vr = params.float("uroughness", rough), params.float("vroughness", rough)
+        params.get("remaproughness")
+        if mtype == "glass":
+            params.get("Kr"), params.get("Kt")
+        if max(ur, vr) > 0:
+            self.note(src, pos, f"{what}: rough dielectrics are not supported; imported as smooth glass")
+        if mtype == "thindielectric":
+            self.note(src, pos, 'Material "thindielectric": imported as a (thick) smooth "dielectric"')
+        self.unused(params, what)
+        if not eta > 0:
+            raise src.error(pos, f"{what}: eta must be > 0, got {eta:g}", "eta")
+        if eta == 1.0:
+            self.note(src, pos, f"{what} with eta 1: an invisible interface; shapes using it are skipped")
             return self.add_material(None)
-        if mtype == "mix":
-            names = params.get("materials")
-            params.items.clear()
-            if names is not None and isinstance(names.values, list) and names.values and \
-                    names.values[0] in self.named_materials:
-                self.note(src, pos, 'Material "mix": replaced by its first material')
-                return self.named_materials[names.values[0]]
-            self.note(src, pos, 'Material "mix": not supported, replaced by a 0.5 grey diffuse')
-            return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=(0.5, 0.5, 0.5)))
+        return self.add_material(MaterialDesc(name, MAT_DIELECTRIC, albedo=(1.0, 1.0, 1.0), ior=eta))
+
+    def _mirror_material(self, mtype, params, src, pos, name):
+        rgb = self.rgb(params, "Kr", (0.9, 0.9, 0.9))
+        self.unused(params, f'Material "{mtype}"')
+        return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=_clamp01(rgb)))
+
+    def _interface_material(self, mtype, params, src, pos, name):
+        self.note(src, pos, f'Material "{mtype}": a medium boundary; shapes using it are skipped (no media)')
+        params.items.clear()
+        return self.add_material(None)
+
+    def _mix_material(self, mtype, params, src, pos, name):
+        """mix: its first material when that is a named material already defined."""
+        names = params.get("materials")
+        params.items.clear()
+        if names is not None and isinstance(names.values, list) and names.values and \
+                names.values[0] in self.named_materials:
+            self.note(src, pos, 'Material "mix": replaced by its first material')
+            return self.named_materials[names.values[0]]
+        self.note(src, pos, 'Material "mix": not supported, replaced by a 0.5 grey diffuse')
+        return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=(0.5, 0.5, 0.5)))
+
+    def _unsupported_material(self, mtype, params, src, pos, name):
         self.note(src, pos, f'Material "{mtype}": not supported, replaced by a 0.5 grey diffuse')
         params.items.clear()
         return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=(0.5, 0.5, 0.5)))
+
+    MATERIAL_HANDLERS = {
+        "diffuse": _diffuse_material, "matte": _diffuse_material,
+        **dict.fromkeys(("coateddiffuse", "plastic", "substrate", "uber", "translucent", "diffusetransmission"),
+                        _layered_as_diffuse),
+        **dict.fromkeys(("conductor", "metal", "coatedconductor"), _conductor_material),
+        **dict.fromkeys(("dielectric", "glass", "thindielectric"), _dielectric_material),
+        "mirror": _mirror_material,
+        **dict.fromkeys(("interface", "", "none"), _interface_material),
+        "mix": _mix_material,
+    }
 
     def area_light(self, ltype, params: Params, src, pos):
         if ltype != "diffuse":
@@ -905,90 +948,91 @@ class _Importer:
         return self.default_material
 
     def shape(self, kind, params: Params, st: GState, src: Source, pos: int):
+        """A Shape (or an instance of one) with the graphics state ``st``: its triangles, in world space,
+        through add_tris, or an analytic sphere. Shapes with a skipped material (-1) are skipped."""
         self.n_shapes += 1
         mi = self.current_material(st)
-        what = f'Shape "{kind}"'
         label = f"{kind}_{self.n_shapes - 1}"
-        source = None
         if mi < 0:
             params.items.clear()
             return
-        if kind in ("trianglemesh", "loopsubdiv", "bilinearmesh"):
-            P = params.points("P", ("point3",), 3)
-            if P is None:
-                raise src.error(pos, f'{what}: required parameter "point3 P" is missing', kind)
-            P = P[0]
-            per = 4 if kind == "bilinearmesh" else 3
-            ind = params.ints("indices", multiple=per)
-            if ind is None:
-                if len(P) != per:
-                    raise src.error(pos, f'{what}: "integer indices" is required unless there are exactly '
-                                         f'{per} vertices (got {len(P)})', kind)
-                idx, ip = np.arange(per), None
-            else:
-                idx, ip = ind
-            if kind == "loopsubdiv":
-                self.note(src, pos, 'Shape "loopsubdiv": the control mesh is rendered without subdivision')
-                params.get("levels")
-            if idx.size and (idx.min() < 0 or idx.max() >= len(P)):
-                raise (ip.src.error(ip.pos, f"{what}: index {int(idx.max() if idx.max() >= len(P) else idx.min())}"
-                                    f" out of range (there are {len(P)} vertices)", ip.decl))
-            N = params.points("N", ("normal3",), 3)
-            uvp = params.points("uv", ("point2", "float"), 2) if "uv" in params else params.points("st", ("point2", "float"), 2)
-            for nm, arr in (("N", N), ("uv", uvp)):
-                if arr is not None and len(arr[0]) != len(P):
-                    raise arr[1].src.error(arr[1].pos, f"{what}: {arr[1].decl} has {len(arr[0])} entries, "
-                                                       f"expected one per vertex ({len(P)})", arr[1].decl)
-            N = None if N is None else N[0]
-            uv = None if uvp is None else uvp[0]
-            params.get("S")
-            if "S" in params.items:
-                self.note(src, pos, f'{what} parameter "vector3 S": tangents are not used')
-            if "faceIndices" in params.items:
-                params.get("faceIndices")
-            if kind == "bilinearmesh":
-                q = idx.reshape(-1, 4)
-                tri = np.concatenate([q[:, [0, 1, 3]], q[:, [0, 3, 2]]], axis=1).reshape(-1, 3)
-                if uv is None:
-                    quv = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], float)
-                    uvs = np.concatenate([np.broadcast_to(quv[[0, 1, 3]], (len(q), 3, 2)),
-                                          np.broadcast_to(quv[[0, 3, 2]], (len(q), 3, 2))],
-                                         axis=1).reshape(-1, 3, 2)
-                else:
-                    uvs = uv[tri]
-            else:
-                tri = idx.reshape(-1, 3)
-                uvs = None if uv is None else uv[tri]
-            p = P[tri]
-            n = None if N is None else N[tri]
-        elif kind == "plymesh":
-            fname = params.string("filename")
-            if fname is None:
-                raise src.error(pos, f'{what}: required parameter "string filename" is missing', kind)
-            f = self.resolve(fname, src, pos, "mesh file")
-            key = os.path.abspath(f)
-            if key not in self.mesh_cache:
-                from ..scene import mesh as _mesh
-                from ..scene.validate import Ctx
-                self.mesh_cache[key] = _mesh.load_mesh(Ctx(f"{src.label}: line {src.line(pos)}"), f,
-                                                       None, f"'{fname}'")
-            tris = self.mesh_cache[key]
-            p, n, uvs, source = tris.positions, tris.normals, tris.uvs, tris.source
-            if n is not None and not np.isfinite(n).all():
-                n = np.where(np.isfinite(n), n, 0.0)
-            if params.get("displacement") is not None:
-                self.note(src, pos, f'{what} parameter "texture displacement": not supported, ignored')
-            params.get("edgelength")
-            label = Path(fname).stem
-        elif kind == "sphere":
+        if kind == "sphere":
             self.sphere(params, st, src, pos, mi, label)
             return
+        source = None
+        if kind in ("trianglemesh", "loopsubdiv", "bilinearmesh"):
+            p, n, uvs = self.mesh_triangles(kind, params, src, pos)
+        elif kind == "plymesh":
+            p, n, uvs, source, label = self.ply_triangles(params, src, pos)
         else:
-            self.note(src, pos, f'{what}: shape type not supported, skipped')
+            self.note(src, pos, f'Shape "{kind}": shape type not supported, skipped')
             params.items.clear()
             return
-        self.unused(params, what)
+        self.unused(params, f'Shape "{kind}"')
         self.add_tris(p, n, uvs, st, mi, label, kind, source, src, pos)
+
+    def mesh_triangles(self, kind, params: Params, src: Source, pos: int):
+        """trianglemesh / loopsubdiv (its control mesh) / bilinearmesh (each quad split in two) ->
+        per-corner (positions, normals or None, uvs or None) in object space."""
+        what = f'Shape "{kind}"'
+        P = params.points("P", ("point3",), 3)
+        if P is None:
+            raise src.error(pos, f'{what}: required parameter "point3 P" is missing', kind)
+        P = P[0]
+        per = 4 if kind == "bilinearmesh" else 3
+        ind = params.ints("indices", multiple=per)
+        if ind is None:
+            if len(P) != per:
+                raise src.error(pos, f'{what}: "integer indices" is required unless there are exactly '
+                                     f'{per} vertices (got {len(P)})', kind)
+            idx, ip = np.arange(per), None
+        else:
+            idx, ip = ind
+        if kind == "loopsubdiv":
+            self.note(src, pos, 'Shape "loopsubdiv": the control mesh is rendered without subdivision')
+            params.get("levels")
+        if idx.size and (idx.min() < 0 or idx.max() >= len(P)):
+            raise (ip.src.error(ip.pos, f"{what}: index {int(idx.max() if idx.max() >= len(P) else idx.min())}"
+                                f" out of range (there are {len(P)} vertices)", ip.decl))
+        N = params.points("N", ("normal3",), 3)
+        uvp = params.points("uv", ("point2", "float"), 2) if "uv" in params else params.points("st", ("point2", "float"), 2)
+        for arr in (N, uvp):
+            if arr is not None and len(arr[0]) != len(P):
+                raise arr[1].src.error(arr[1].pos, f"{what}: {arr[1].decl} has {len(arr[0])} entries, "
+                                                   f"expected one per vertex ({len(P)})", arr[1].decl)
+        N = None if N is None else N[0]
+        uv = None if uvp is None else uvp[0]
+        params.get("S")
+        if "S" in params.items:
+            self.note(src, pos, f'{what} parameter "vector3 S": tangents are not used')
+        if "faceIndices" in params.items:
+            params.get("faceIndices")
+        if kind == "bilinearmesh":
+            tri, uvs = _bilinear_triangles(idx.reshape(-1, 4), uv)
+        else:
+            tri = idx.reshape(-1, 3)
+            uvs = None if uv is None else uv[tri]
+        return P[tri], None if N is None else N[tri], uvs
+
+    def ply_triangles(self, params: Params, src: Source, pos: int):
+        """plymesh -> (positions, normals, uvs, source file, label = the file's stem); each file is read
+        once (instanced shapes share it)."""
+        what = 'Shape "plymesh"'
+        fname = params.string("filename")
+        if fname is None:
+            raise src.error(pos, f'{what}: required parameter "string filename" is missing', "plymesh")
+        f = self.resolve(fname, src, pos, "mesh file")
+        key = os.path.abspath(f)
+        if key not in self.mesh_cache:
+            self.mesh_cache[key] = load_mesh(Ctx(f"{src.label}: line {src.line(pos)}"), f, None, f"'{fname}'")
+        tris = self.mesh_cache[key]
+        n = tris.normals
+        if n is not None and not np.isfinite(n).all():
+            n = np.where(np.isfinite(n), n, 0.0)
+        if params.get("displacement") is not None:
+            self.note(src, pos, f'{what} parameter "texture displacement": not supported, ignored')
+        params.get("edgelength")
+        return tris.positions, n, tris.uvs, tris.source, Path(fname).stem
 
     def sphere(self, params, st: GState, src, pos, mi, label):
         r = params.float("radius", 1.0)
@@ -1140,8 +1184,16 @@ def _look_at(src, pos, eye, look, up) -> np.ndarray:
     return np.linalg.inv(w2c_inv)
 
 
-def _srgb_to_linear(x):
-    return np.where(x <= 0.04045, x / 12.92, np.power((x + 0.055) / 1.055, 2.4))
+def _bilinear_triangles(quads: np.ndarray, uv):
+    """Bilinear patches (vertex indices, pbrt's order p00 p10 p01 p11) -> two triangles each, and their
+    per-corner uvs (the patch's (u, v) when the mesh has none)."""
+    tri = np.concatenate([quads[:, [0, 1, 3]], quads[:, [0, 3, 2]]], axis=1).reshape(-1, 3)
+    if uv is not None:
+        return tri, uv[tri]
+    quv = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], float)
+    uvs = np.concatenate([np.broadcast_to(quv[[0, 1, 3]], (len(quads), 3, 2)),
+                          np.broadcast_to(quv[[0, 3, 2]], (len(quads), 3, 2))], axis=1).reshape(-1, 3, 2)
+    return tri, uvs
 
 
 def _read_texture(path: Path, encoding: str, src: Source, pos: int) -> np.ndarray:
@@ -1165,7 +1217,7 @@ def _read_texture(path: Path, encoding: str, src: Source, pos: int) -> np.ndarra
     if not is_float:
         enc = encoding.strip()
         if enc.lower() == "srgb":
-            img = _srgb_to_linear(img.astype(np.float64))
+            img = srgb_to_linear(img)
         elif enc.lower().startswith("gamma"):
             try:
                 g = float(enc.split()[1])
