@@ -26,7 +26,6 @@ import math
 import os
 import struct
 import tempfile
-import warnings
 from collections import OrderedDict
 from pathlib import Path
 
@@ -40,6 +39,7 @@ from ..scene.mesh import search_folders
 from ..scene.types import (CameraDesc, MaterialDesc, Scene, MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE,
                            MAT_MIRROR, MAT_NULL_BSDF)
 from ..scene.transform import apply_to_triangles
+from .notes import import_warnings
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
@@ -501,12 +501,6 @@ def _default_camera_world(builder: SceneBuilder, yfov: float) -> np.ndarray:
 
 
 def _import_warnings(r: _Reader) -> list:
-    """The one UserWarning listing every unsupported or approximated feature (warned here), as the
-    Scene's ``warnings``."""
-    if not r.notes:
-        return []
+    """The one UserWarning listing every note, as the Scene's ``warnings``."""
     lines = [f"  - {m}{f' ({c} times)' if c > 1 else ''}" for m, c in r.notes.items()]
-    msg = (f"{r.label}: glTF import: {len(r.notes)} unsupported or approximated "
-           f"feature{'s' if len(r.notes) != 1 else ''}:\n" + "\n".join(lines))
-    warnings.warn(msg, UserWarning, stacklevel=4)
-    return [msg]
+    return import_warnings(r.label, "glTF", lines, stacklevel=4)

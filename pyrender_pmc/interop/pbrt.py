@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import os
-import warnings
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +40,7 @@ from ..scene.mesh import load_mesh, search_folders
 from ..scene.types import CameraDesc, MaterialDesc, Scene, MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE, MAT_MIRROR
 from ..scene.validate import Ctx
 from ..scene.transform import rotate as _rotate, apply_points, apply_normals, similarity_scale
+from .notes import import_warnings
 from .pbrt_tokenizer import Token, Source, tokenize
 
 # ------------------------------------------------------------------------------------ spectra
@@ -1142,16 +1142,10 @@ class _Importer:
                           width=int(w), height=int(h), handedness=handed)
 
     def import_warnings(self) -> list:
-        """The one UserWarning listing every unsupported or approximated feature (warned here), as the
-        Scene's ``warnings``."""
-        if not self.notes:
-            return []
+        """The one UserWarning listing every note (with its first location), as the Scene's ``warnings``."""
         lines = [f"  - {loc + ': ' if loc else ''}{msg}{f' ({c} times)' if c > 1 else ''}"
                  for msg, (loc, c) in self.notes.items()]
-        msg = (f"{self.label}: pbrt import: {len(self.notes)} unsupported or approximated "
-               f"feature{'s' if len(self.notes) != 1 else ''}:\n" + "\n".join(lines))
-        warnings.warn(msg, UserWarning, stacklevel=5)
-        return [msg]
+        return import_warnings(self.label, "pbrt", lines, stacklevel=5)
 
 
 if set(_Importer.DIRECTIVE_HANDLERS) != set(_DIRECTIVES):      # every parsed directive has a handler

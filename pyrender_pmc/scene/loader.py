@@ -5,6 +5,10 @@
 
 Every invalid input raises SceneError naming the file ("<dict>" for a dict) and the field.
 Nothing is cached: each call reads the files again.
+
+``load_scene`` also takes the files of the other formats: a .pbrt, .gltf or .glb path goes to the
+importer that scene/formats.py names for its suffix. The JSON format, like the importers, builds its
+Scene with scene/builder.py.
 """
 from __future__ import annotations
 
@@ -201,13 +205,23 @@ def _material(ctx: Ctx, name, m) -> MaterialDesc:
         return MaterialDesc(name, MAT_NULL_BSDF)
     tint = color(ctx, m["tint"], f + ".tint", 0.0, 1.0) if "tint" in m else (1.0, 1.0, 1.0)
     if t == "dielectric":
-        int_ior = _ior(ctx, m["int_ior"], f + ".int_ior") if "int_ior" in m else 1.5
-        ext_ior = _ior(ctx, m["ext_ior"], f + ".ext_ior") if "ext_ior" in m else 1.0
-        if int_ior == ext_ior:
-            raise ctx.error(f"int_ior equals ext_ior ({int_ior:g}): the interface would be invisible",
-                            f + ".int_ior")
-        return MaterialDesc(name, MAT_DIELECTRIC, albedo=tint, ior=int_ior / ext_ior)
-    # conductor
+        return _dielectric(ctx, name, m, f, tint)
+    return _conductor(ctx, name, m, f, tint)
+
+
+def _dielectric(ctx: Ctx, name, m, f: str, tint) -> MaterialDesc:
+    """A smooth dielectric: ior = int_ior / ext_ior (numbers or IOR_PRESETS names)."""
+    int_ior = _ior(ctx, m["int_ior"], f + ".int_ior") if "int_ior" in m else 1.5
+    ext_ior = _ior(ctx, m["ext_ior"], f + ".ext_ior") if "ext_ior" in m else 1.0
+    if int_ior == ext_ior:
+        raise ctx.error(f"int_ior equals ext_ior ({int_ior:g}): the interface would be invisible",
+                        f + ".int_ior")
+    return MaterialDesc(name, MAT_DIELECTRIC, albedo=tint, ior=int_ior / ext_ior)
+
+
+def _conductor(ctx: Ctx, name, m, f: str, tint) -> MaterialDesc:
+    """A GGX conductor: exactly one of 'roughness' (alpha = roughness^2) or 'alpha'; the complex IOR
+    from a preset ('material') or from 'eta' and 'k'."""
     if ("roughness" in m) == ("alpha" in m):
         raise ctx.error("give exactly one of 'roughness' (alpha = roughness^2) or 'alpha' (GGX alpha)",
                         f + (".alpha" if "alpha" in m else ".roughness"))
