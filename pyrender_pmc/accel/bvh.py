@@ -113,71 +113,8 @@ def _build_binary(lo, hi, cen):
         if split.any():
             sk = np.flatnonzero(split)
             S = sk.size
-            s_count = lv_count[sk]
-            s_offs = np.zeros(S, np.int64)
-            np.cumsum(s_count[:-1], out=s_offs[1:])
-            if S == K:
-                sp, slo, shi = p, plo, phi
-            else:
-                emask = np.repeat(split, lv_count)
-                sp, slo, shi = p[emask], plo[:, emask], phi[:, emask]
-            scen = cenT[:, sp]
-            ES = sp.size
-            nid = np.repeat(np.arange(S, dtype=np.int64), s_count)
-            cmin = np.minimum.reduceat(scen, s_offs, axis=1)
-            cmax = np.maximum.reduceat(scen, s_offs, axis=1)
-            ext = cmax - cmin
-            scale = np.where(ext > 0, BINS / np.where(ext > 0, ext, 1), 0).astype(np.float32)
-            b = np.empty((3, ES), np.int64)
-            for ax in range(3):
-                bf = (scen[ax] - cmin[ax][nid]) * scale[ax][nid]
-                np.clip(bf, 0, BINS - 1, out=bf)
-                b[ax] = bf.astype(np.int64)
-            best_cost = np.full(S, np.inf)
-            best_axis = np.zeros(S, np.int64)
-            best_bin = np.zeros(S, np.int64)
-            cols = np.arange(S)
-            for ax in range(3):
-                key = b[ax] * S + nid          # bin-major: the sweeps below run along the bin axis
-                cnt = np.bincount(key, minlength=S * BINS).reshape(BINS, S)
-                blo = np.full((3, BINS * S), np.inf, np.float32)
-                bhi = np.full((3, BINS * S), -np.inf, np.float32)
-                for j in range(3):
-                    np.minimum.at(blo[j], key, slo[j])
-                    np.maximum.at(bhi[j], key, shi[j])
-                blo = blo.reshape(3, BINS, S)
-                bhi = bhi.reshape(3, BINS, S)
-                llo = _prefix(blo, np.minimum)[:, :-1]
-                lhi = _prefix(bhi, np.maximum)[:, :-1]
-                rlo = _prefix(blo[:, ::-1], np.minimum)[:, ::-1][:, 1:]
-                rhi = _prefix(bhi[:, ::-1], np.maximum)[:, ::-1][:, 1:]
-                lc = np.cumsum(cnt, axis=0)[:-1]
-                rc = s_count[None, :] - lc
-                cost = _half_area_t(llo, lhi) * lc + _half_area_t(rlo, rhi) * rc
-                cost = np.where((lc > 0) & (rc > 0), cost, np.inf)   # (BINS - 1, S)
-                j = np.argmin(cost, axis=0)
-                c = cost[j, cols]
-                better = c < best_cost
-                best_cost = np.where(better, c, best_cost)
-                best_axis = np.where(better, ax, best_axis)
-                best_bin = np.where(better, j, best_bin)
-            # median fallback: no valid binned split, or the depth budget needs halving from here on
-            need = np.ceil(np.log2(np.maximum(s_count / LEAF_SIZE, 1.0)))
-            median = ~np.isfinite(best_cost) | (level + 1 + need >= MAX_BINARY_DEPTH)
-            local = np.arange(ES, dtype=np.int64) - s_offs[nid]
-            eax = best_axis[nid]
-            goes_left = b.ravel()[eax * ES + np.arange(ES)] <= best_bin[nid]
-            if median.any():
-                half = s_count // 2
-                goes_left = np.where(median[nid], local < half[nid], goes_left)
-            cl = np.cumsum(goes_left)
-            base = np.zeros(S, np.int64)
-            base[1:] = cl[s_offs[1:] - 1]
-            rank_l = cl - base[nid] - 1
-            n_left = cl[s_offs + s_count - 1] - base
-            new_local = np.where(goes_left, rank_l, n_left[nid] + (local - rank_l - 1))
-            s_start = lv_start[sk]
-            perm[s_start[nid] + new_local] = sp
+            s_start, s_count = lv_start[sk], lv_count[sk]
+            n_left = _split_nodes(perm, p, plo, phi, cenT, split, s_start, s_count, lv_count, level)
             ids_l = next_id + 2 * np.arange(S, dtype=np.int64)
             left[sk] = ids_l
             right[sk] = ids_l + 1
@@ -197,6 +134,96 @@ def _build_binary(lo, hi, cen):
              (("start", N_start), ("count", N_count), ("lo", N_lo), ("hi", N_hi),
               ("left", N_left), ("right", N_right))}
     return nodes, perm, level
+
+
+def _split_nodes(perm, p, plo, phi, cenT, split, s_start, s_count, lv_count, level):
+    """Split the nodes of one level marked in ``split`` (the others are leaves): each at its cheapest
+    binned SAH split, or at the object median (no valid binned split, or the depth budget needs halving
+    from here on). Partitions each split node's range of ``perm`` in place, left child first; returns
+    the left child's triangle count per split node.
+
+    p, plo, phi: the level's elements (scene indices, box lo / hi (3, E)) in node order; s_start, s_count:
+    the split nodes' ranges in perm."""
+    S = s_count.size
+    s_offs = np.zeros(S, np.int64)
+    np.cumsum(s_count[:-1], out=s_offs[1:])
+    if S == split.size:
+        sp, slo, shi = p, plo, phi
+    else:
+        emask = np.repeat(split, lv_count)
+        sp, slo, shi = p[emask], plo[:, emask], phi[:, emask]
+    ES = sp.size
+    nid = np.repeat(np.arange(S, dtype=np.int64), s_count)
+    b = _centroid_bins(cenT[:, sp], s_offs, nid)
+    best_cost, best_axis, best_bin = _best_binned_split(b, slo, shi, nid, s_count)
+    need = np.ceil(np.log2(np.maximum(s_count / LEAF_SIZE, 1.0)))
+    median = ~np.isfinite(best_cost) | (level + 1 + need >= MAX_BINARY_DEPTH)
+    local = np.arange(ES, dtype=np.int64) - s_offs[nid]
+    eax = best_axis[nid]
+    goes_left = b.ravel()[eax * ES + np.arange(ES)] <= best_bin[nid]
+    if median.any():
+        half = s_count // 2
+        goes_left = np.where(median[nid], local < half[nid], goes_left)
+    # stable partition: rank of each element among its node's left (right) elements
+    cl = np.cumsum(goes_left)
+    base = np.zeros(S, np.int64)
+    base[1:] = cl[s_offs[1:] - 1]
+    rank_l = cl - base[nid] - 1
+    n_left = cl[s_offs + s_count - 1] - base
+    new_local = np.where(goes_left, rank_l, n_left[nid] + (local - rank_l - 1))
+    perm[s_start[nid] + new_local] = sp
+    return n_left
+
+
+def _centroid_bins(scen, s_offs, nid):
+    """(3, ES) bin of each element's centroid on each axis: BINS equal bins over its node's centroid
+    bounds (all in bin 0 on an axis where the node's centroids coincide)."""
+    cmin = np.minimum.reduceat(scen, s_offs, axis=1)
+    cmax = np.maximum.reduceat(scen, s_offs, axis=1)
+    ext = cmax - cmin
+    scale = np.where(ext > 0, BINS / np.where(ext > 0, ext, 1), 0).astype(np.float32)
+    b = np.empty((3, scen.shape[1]), np.int64)
+    for ax in range(3):
+        bf = (scen[ax] - cmin[ax][nid]) * scale[ax][nid]
+        np.clip(bf, 0, BINS - 1, out=bf)
+        b[ax] = bf.astype(np.int64)
+    return b
+
+
+def _best_binned_split(b, slo, shi, nid, s_count):
+    """The SAH cost (half areas x counts) of the BINS - 1 bin boundaries on each axis, for all split
+    nodes at once; returns the cheapest (cost, axis, bin) per node -- left = bins <= bin; cost inf
+    when no boundary leaves both sides non-empty."""
+    S = s_count.size
+    best_cost = np.full(S, np.inf)
+    best_axis = np.zeros(S, np.int64)
+    best_bin = np.zeros(S, np.int64)
+    cols = np.arange(S)
+    for ax in range(3):
+        key = b[ax] * S + nid          # bin-major: the sweeps below run along the bin axis
+        cnt = np.bincount(key, minlength=S * BINS).reshape(BINS, S)
+        blo = np.full((3, BINS * S), np.inf, np.float32)
+        bhi = np.full((3, BINS * S), -np.inf, np.float32)
+        for j in range(3):
+            np.minimum.at(blo[j], key, slo[j])
+            np.maximum.at(bhi[j], key, shi[j])
+        blo = blo.reshape(3, BINS, S)
+        bhi = bhi.reshape(3, BINS, S)
+        llo = _prefix(blo, np.minimum)[:, :-1]
+        lhi = _prefix(bhi, np.maximum)[:, :-1]
+        rlo = _prefix(blo[:, ::-1], np.minimum)[:, ::-1][:, 1:]
+        rhi = _prefix(bhi[:, ::-1], np.maximum)[:, ::-1][:, 1:]
+        lc = np.cumsum(cnt, axis=0)[:-1]
+        rc = s_count[None, :] - lc
+        cost = _half_area_t(llo, lhi) * lc + _half_area_t(rlo, rhi) * rc
+        cost = np.where((lc > 0) & (rc > 0), cost, np.inf)   # (BINS - 1, S)
+        j = np.argmin(cost, axis=0)
+        c = cost[j, cols]
+        better = c < best_cost
+        best_cost = np.where(better, c, best_cost)
+        best_axis = np.where(better, ax, best_axis)
+        best_bin = np.where(better, j, best_bin)
+    return best_cost, best_axis, best_bin
 
 
 # ----------------------------------------------------------------------------------------------------------
