@@ -39,6 +39,7 @@ from ..scene.mesh import search_folders
 from ..scene.types import (CameraDesc, MaterialDesc, Scene, MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE,
                            MAT_MIRROR, MAT_NULL_BSDF)
 from ..scene.transform import apply_to_triangles
+from .images import ImageReadError, read_rgb
 from .notes import import_warnings
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
@@ -175,8 +176,7 @@ class _Reader:
         return out
 
     def image(self, tex_index: int, field: str):
-        """An sRGB colour texture as HxWx3 float32 linear (row 0 = top), or None with a note."""
-        import OpenImageIO as oiio
+        """An sRGB colour texture as HxWx3 float64 linear (row 0 = top), or None with a note."""
         try:
             tex = self.doc["textures"][tex_index]
             src = tex["source"]
@@ -200,19 +200,12 @@ class _Reader:
             fn = os.path.join(tmp, "tex" + (suffix or ".png"))
             with open(fn, "wb") as fh:
                 fh.write(data)
-            inp = oiio.ImageInput.open(fn)
-            if inp is None:
-                self.note(f"{field}: image {src} cannot be decoded ({oiio.geterror()}); the factor alone is used")
+            try:
+                px, is_float = read_rgb(fn)
+            except ImageReadError as e:
+                self.note(f"{field}: image {src} cannot be decoded ({e}); the factor alone is used")
                 return None
-            spec = inp.spec()
-            px = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
-            fmt = str(spec.format)
-            inp.close()
-        a = np.asarray(px, np.float64).reshape(spec.height, spec.width, spec.nchannels)
-        a = a[:, :, :3] if spec.nchannels >= 3 else np.repeat(a[:, :, :1], 3, axis=2)
-        if fmt not in ("float", "half", "double"):
-            a = srgb_to_linear(a)
-        return a
+        return px.astype(np.float64) if is_float else srgb_to_linear(px)
 
 
 def _node_matrix(n) -> np.ndarray:

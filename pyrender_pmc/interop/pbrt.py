@@ -40,6 +40,7 @@ from ..scene.mesh import load_mesh, search_folders
 from ..scene.types import CameraDesc, MaterialDesc, Scene, MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE, MAT_MIRROR
 from ..scene.validate import Ctx
 from ..scene.transform import rotate as _rotate, apply_points, apply_normals, similarity_scale
+from .images import ImageReadError, read_rgb
 from .notes import import_warnings
 from .pbrt_tokenizer import Token, Source, tokenize
 
@@ -1191,23 +1192,12 @@ def _bilinear_triangles(quads: np.ndarray, uv):
 
 
 def _read_texture(path: Path, encoding: str, src: Source, pos: int) -> np.ndarray:
-    """An image file as HxWx3 float32 linear, row 0 = top (pbrt and our v = 1)."""
-    import OpenImageIO as oiio
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise src.error(pos, f"cannot read texture image '{path}': {oiio.geterror()}", str(path))
-    spec = inp.spec()
-    data = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
-    fmt = str(spec.format)
-    inp.close()
-    if data is None:
-        raise src.error(pos, f"cannot read texture image '{path}': {oiio.geterror()}", str(path))
-    img = np.asarray(data, np.float32).reshape(spec.height, spec.width, spec.nchannels)
-    if spec.nchannels >= 3:
-        img = img[:, :, :3]
-    else:
-        img = np.repeat(img[:, :, :1], 3, axis=2)
-    is_float = fmt in ("float", "half", "double")
+    """An image file as HxWx3 float32 linear, row 0 = top (pbrt and our v = 1); integer pixels are
+    decoded by ``encoding`` (sRGB, linear or "gamma <g>")."""
+    try:
+        img, is_float = read_rgb(path)
+    except ImageReadError as e:
+        raise src.error(pos, f"cannot read texture image '{path}': {e}", str(path)) from None
     if not is_float:
         enc = encoding.strip()
         if enc.lower() == "srgb":
