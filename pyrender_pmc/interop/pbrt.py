@@ -666,23 +666,7 @@ class _Importer:
         if p.type == "spectrum":
             v = p.values
             if isinstance(v, list) and len(v) == 1 and isinstance(v[0], str):
-                sname = v[0]
-                if sname in NAMED_SPECTRA:
-                    return NAMED_SPECTRA[sname]
-                f = self.resolve(sname, p.src, p.pos, "spectrum file", required=False)
-                if f is None:
-                    raise params._err(p, f"unknown named spectrum or missing file '{sname}' (known names: "
-                                         f"{', '.join(NAMED_SPECTRA)})")
-                try:
-                    data = np.array(" ".join(line.split("#")[0] for line in
-                                             f.read_text().splitlines()).split(), dtype=np.float64)
-                except ValueError:
-                    raise params._err(p, f"spectrum file '{f}' is not a list of (wavelength value) pairs") from None
-                if data.size < 2 or data.size % 2:
-                    raise params._err(p, f"spectrum file '{f}': expected (wavelength value) pairs")
-                self.note(p.src, p.pos, f"spectrum file '{sname}': sampled at "
-                                        f"{', '.join(f'{w:g}' for w in RGB_WAVELENGTHS)} nm for R, G, B")
-                return _sampled_to_rgb(data[0::2], data[1::2])
+                return self.named_spectrum(params, p, v[0])
             data = params.nums(p, multiple=2)
             if data.size < 2:
                 raise params._err(p, "expected (wavelength value) pairs")
@@ -694,6 +678,26 @@ class _Importer:
                                     "for a diffuse reflectance; the default value is used")
             return default
         raise params._err(p, "expected type rgb, spectrum, blackbody or float")
+
+    def named_spectrum(self, params: Params, p: Param, sname: str) -> tuple:
+        """A spectrum parameter given by name: one of NAMED_SPECTRA, or a file of (wavelength value)
+        pairs sampled at RGB_WAVELENGTHS."""
+        if sname in NAMED_SPECTRA:
+            return NAMED_SPECTRA[sname]
+        f = self.resolve(sname, p.src, p.pos, "spectrum file", required=False)
+        if f is None:
+            raise params._err(p, f"unknown named spectrum or missing file '{sname}' (known names: "
+                                 f"{', '.join(NAMED_SPECTRA)})")
+        try:
+            data = np.array(" ".join(line.split("#")[0] for line in
+                                     f.read_text().splitlines()).split(), dtype=np.float64)
+        except ValueError:
+            raise params._err(p, f"spectrum file '{f}' is not a list of (wavelength value) pairs") from None
+        if data.size < 2 or data.size % 2:
+            raise params._err(p, f"spectrum file '{f}': expected (wavelength value) pairs")
+        self.note(p.src, p.pos, f"spectrum file '{sname}': sampled at "
+                                f"{', '.join(f'{w:g}' for w in RGB_WAVELENGTHS)} nm for R, G, B")
+        return _sampled_to_rgb(data[0::2], data[1::2])
 
     def reflectance(self, params: Params, name, default):
         """(rgb, texture index or -1, uv mapping or None) of a reflectance parameter."""
