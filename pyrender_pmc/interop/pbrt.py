@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import os
-import warnings
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,23 +33,22 @@ from typing import Optional
 import numpy as np
 
 from ..errors import SceneError
-from ..scene.types import (CameraDesc, MaterialDesc, Scene, ShapeInfo, MAT_CONDUCTOR, MAT_DIELECTRIC,
-                           MAT_DIFFUSE, MAT_MIRROR)
+from ..imageio import srgb_to_linear
+from ..scene.builder import SceneBuilder
+from ..scene.conductors import METAL_IOR, ior_from_reflectance, normal_incidence_reflectance
+from ..scene.mesh import load_mesh, search_folders
+from ..scene.types import CameraDesc, MaterialDesc, Scene, MAT_CONDUCTOR, MAT_DIELECTRIC, MAT_DIFFUSE, MAT_MIRROR
+from ..scene.validate import Ctx
 from ..scene.transform import rotate as _rotate, apply_points, apply_normals, similarity_scale
+from .images import ImageReadError, read_rgb
+from .notes import import_warnings
 from .pbrt_tokenizer import Token, Source, tokenize
 
 # ------------------------------------------------------------------------------------ spectra
 
-# RGB complex IOR of pbrt-v4's named metal spectra (the pbrt-v3 / Mitsuba RGB values).
-_METALS = {
-    "Au": ((0.143119, 0.374957, 1.44248), (3.98316, 2.38572, 1.60322)),
-    "Ag": ((0.155265, 0.116723, 0.138342), (4.82835, 3.12225, 2.14696)),
-    "Cu": ((0.200438, 0.924033, 1.10221), (3.91295, 2.45285, 2.14219)),
-    "Al": ((1.65746, 0.880369, 0.521229), (9.22387, 6.26952, 4.837)),
-    "CuZn": ((0.444, 0.527, 1.094), (3.695, 2.765, 1.829)),
-}
+# pbrt-v4's named metal spectra as RGB complex IOR (scene/conductors.py)
 NAMED_SPECTRA = {}
-for _m, (_eta, _k) in _METALS.items():
+for _m, (_eta, _k) in METAL_IOR.items():
     NAMED_SPECTRA[f"metal-{_m}-eta"] = _eta
     NAMED_SPECTRA[f"metal-{_m}-k"] = _k
 # glasses: the index at the d line (587.6 nm), grey
@@ -79,12 +77,6 @@ def _blackbody_rgb(T: float) -> tuple:
     le = (2 * h * c * c) / (lam ** 5 * (np.exp((h * c) / (lam * kb * T)) - 1))
     rgb = le / (0.2126 * le[0] + 0.7152 * le[1] + 0.0722 * le[2])
     return tuple(float(x) for x in rgb)
-
-
-def _f0(eta, k) -> tuple:
-    """Conductor Fresnel reflectance at normal incidence, per channel."""
-    e, kk = np.asarray(eta, float), np.asarray(k, float)
-    return tuple(float(x) for x in np.clip(((e - 1) ** 2 + kk ** 2) / ((e + 1) ** 2 + kk ** 2), 0, 1))
 
 
 # --------------------------------------------------------------------------------- parameters
@@ -247,6 +239,20 @@ _NO_PARAMS = {"LookAt", "Translate", "Scale", "Rotate", "Transform", "ConcatTran
               "ActiveTransform", "TransformTimes", "ColorSpace"}
 
 
+# rendering options: only before WorldBegin
+_RENDERING_OPTIONS = {"Camera", "Film", "Integrator", "Sampler", "PixelFilter", "Accelerator", "ColorSpace",
+                      "Option"}
+# directives that are noted and ignored, with the reason
+_IGNORED_DIRECTIVES = {
+    "Sampler": "the renderer uses its own sampler",
+    "PixelFilter": "the film uses a box filter of one pixel",
+    "Accelerator": "the renderer builds its own BVH",
+    "ColorSpace": "colours are taken as linear sRGB",
+    "Option": "ignored", "Attribute": "ignored",
+    "ActiveTransform": "no motion blur", "TransformTimes": "no motion blur",
+}
+
+
 @dataclass
 class _ShapeRec:
     """A shape as defined (kept for object instancing)."""
@@ -259,7 +265,6 @@ class _ShapeRec:
 
 class _Importer:
     def __init__(self, main: Path, assets=None):
-        from ..scene.mesh import search_folders
         self.main = main
         self.label = str(main)
         self.folders = search_folders(assets, (), main.parent if str(main.parent) else Path("."))
@@ -271,21 +276,16 @@ class _Importer:
         self.camera = None                  # (ctm, params, src, pos)
         self.film = (1280, 720)
         self.maxdepth = 5
-        self.materials = []
         self.mat_uvmap = {}                 # material index -> (su, sv, du, dv)
         self.named_materials = {}
         self.default_material = None
-        self.textures = []                  # images
         self.tex_named = {}                 # name -> ("image", index, mapping) | ("const", rgb)
         self.tex_cache = {}
         self.mesh_cache = {}
         self.objects = {}
         self.current_object = None
         self.include_depth = 0
-        # output
-        self.pos, self.nrm, self.uvs, self.tmat, self.temi, self.two = [], [], [], [], [], []
-        self.spheres, self.sphere_mat, self.infos = [], [], []
-        self.n_tri = 0
+        self.builder = SceneBuilder()       # the output: materials, textures, shapes
         self.n_shapes = 0
         self.dropped = [0, 0, ""]           # triangles, shapes, first location
 
@@ -327,6 +327,7 @@ class _Importer:
 
     # --------------------------------------------------------------------------------- parse
     def parse_file(self, path: Path, label: str):
+        """Tokenize a file and apply its directives in order (Include / Import recurse here)."""
         try:
             text = path.read_text(encoding="utf-8", errors="replace")
         except FileNotFoundError:
@@ -343,67 +344,73 @@ class _Importer:
             name = t.value
             if name not in _DIRECTIVES:
                 raise src.error(t.pos, f"unknown directive '{name}'", name)
-            i += 1
-            args = []
-            for spec in _DIRECTIVES[name]:
-                if spec in ("s", "s?"):
-                    if i < n and toks[i].kind == "string":
-                        args.append(toks[i].value)
-                        i += 1
-                    elif i < n and toks[i].kind == "array" and isinstance(toks[i].value, list) \
-                            and len(toks[i].value) == 1 and isinstance(toks[i].value[0], str):
-                        args.append(toks[i].value[0])
-                        i += 1
-                    elif spec == "s":
-                        got = toks[i] if i < n else None
-                        raise src.error(got.pos if got else t.pos, f"{name}: expected a quoted string argument",
-                                        _tokstr(got) if got else name)
-                elif spec == "w":
-                    if i < n and toks[i].kind == "word":
-                        args.append(toks[i].value)
-                        i += 1
-                    else:
-                        raise src.error(t.pos, f"{name}: expected a word argument", name)
-                else:
-                    vals, i = self._numbers(src, toks, i, spec, name, t)
-                    args.append(vals)
+            args, i = self._arguments(src, toks, i + 1, name, t)
             params = []
             if name == "Option" or name not in _NO_PARAMS:
                 while i < n and toks[i].kind == "string":
-                    decl = toks[i]
-                    parts = decl.value.split()
-                    if len(parts) != 2:
-                        raise src.error(decl.pos, f"{name}: expected a parameter declaration \"type name\"",
-                                        decl.value)
-                    ptype = _TYPE_ALIASES.get(parts[0], parts[0])
-                    if ptype not in _PARAM_TYPES:
-                        raise src.error(decl.pos, f"{name}: unknown parameter type '{parts[0]}'", decl.value)
-                    if i + 1 >= n:
-                        raise src.error(decl.pos, f"{name}: parameter \"{decl.value}\" has no value", decl.value)
-                    v = toks[i + 1]
-                    if v.kind == "array":
-                        vals = v.value
-                    elif v.kind == "string":
-                        vals = [v.value]
-                    else:
-                        if v.value in ("true", "false"):
-                            vals = [v.value]
-                        else:
-                            try:
-                                vals = np.array([float(v.value)])
-                            except ValueError:
-                                raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected a value",
-                                                v.value) from None
-                    if ptype in ("string", "texture", "bool") and isinstance(vals, np.ndarray) and vals.size:
-                        raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected "
-                                        f"{'true/false' if ptype == 'bool' else 'a quoted string'}", _tokstr(v))
-                    if isinstance(vals, list) and ptype in ("string", "texture"):
-                        if any(not isinstance(x, str) for x in vals):
-                            raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected quoted strings",
-                                            _tokstr(v))
-                    params.append(Param(ptype, parts[1], vals, decl.pos, src))
+                    params.append(self._parameter(src, toks, i, name))
                     i += 2
             self.directive(name, args, Params(name, params), src, t.pos)
+
+    def _arguments(self, src, toks, i, name, t):
+        """The positional arguments of directive ``name`` (token ``t``) from token i on, as its
+        _DIRECTIVES entry says; returns (args, index of the next token)."""
+        n = len(toks)
+        args = []
+        for spec in _DIRECTIVES[name]:
+            if spec in ("s", "s?"):
+                if i < n and toks[i].kind == "string":
+                    args.append(toks[i].value)
+                    i += 1
+                elif i < n and toks[i].kind == "array" and isinstance(toks[i].value, list) \
+                        and len(toks[i].value) == 1 and isinstance(toks[i].value[0], str):
+                    args.append(toks[i].value[0])
+                    i += 1
+                elif spec == "s":
+                    got = toks[i] if i < n else None
+                    raise src.error(got.pos if got else t.pos, f"{name}: expected a quoted string argument",
+                                    _tokstr(got) if got else name)
+            elif spec == "w":
+                if i < n and toks[i].kind == "word":
+                    args.append(toks[i].value)
+                    i += 1
+                else:
+                    raise src.error(t.pos, f"{name}: expected a word argument", name)
+            else:
+                vals, i = self._numbers(src, toks, i, spec, name, t)
+                args.append(vals)
+        return args, i
+
+    def _parameter(self, src, toks, i, name) -> Param:
+        """The parameter whose declaration ("type name") is token i and whose value is token i + 1."""
+        decl = toks[i]
+        parts = decl.value.split()
+        if len(parts) != 2:
+            raise src.error(decl.pos, f"{name}: expected a parameter declaration \"type name\"", decl.value)
+        ptype = _TYPE_ALIASES.get(parts[0], parts[0])
+        if ptype not in _PARAM_TYPES:
+            raise src.error(decl.pos, f"{name}: unknown parameter type '{parts[0]}'", decl.value)
+        if i + 1 >= len(toks):
+            raise src.error(decl.pos, f"{name}: parameter \"{decl.value}\" has no value", decl.value)
+        v = toks[i + 1]
+        if v.kind == "array":
+            vals = v.value
+        elif v.kind == "string":
+            vals = [v.value]
+        elif v.value in ("true", "false"):
+            vals = [v.value]
+        else:
+            try:
+                vals = np.array([float(v.value)])
+            except ValueError:
+                raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected a value", v.value) from None
+        if ptype in ("string", "texture", "bool") and isinstance(vals, np.ndarray) and vals.size:
+            raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected "
+                            f"{'true/false' if ptype == 'bool' else 'a quoted string'}", _tokstr(v))
+        if isinstance(vals, list) and ptype in ("string", "texture"):
+            if any(not isinstance(x, str) for x in vals):
+                raise src.error(v.pos, f"{name}: parameter \"{decl.value}\": expected quoted strings", _tokstr(v))
+        return Param(ptype, parts[1], vals, decl.pos, src)
 
     def _numbers(self, src, toks, i, count, name, t):
         vals = []
@@ -429,183 +436,214 @@ class _Importer:
 
     # ------------------------------------------------------------------------------ directives
     def directive(self, name, args, params: Params, src: Source, pos: int):
-        st = self.state
-        if name in ("Translate", "Scale", "Rotate", "LookAt", "Transform", "ConcatTransform", "Identity"):
-            a = args[0] if args else None
-            if name == "Translate":
-                m = np.eye(4)
-                m[:3, 3] = a
-                st.ctm = st.ctm @ m
-            elif name == "Scale":
-                st.ctm = st.ctm @ np.diag([a[0], a[1], a[2], 1.0])
-            elif name == "Rotate":
-                axis = a[1:]
-                if np.linalg.norm(axis) == 0:
-                    raise src.error(pos, "Rotate: the axis is zero", name)
-                st.ctm = st.ctm @ _rotate(axis, a[0])
-            elif name == "LookAt":
-                st.ctm = st.ctm @ _look_at(src, pos, a[:3], a[3:6], a[6:9])
-            elif name == "Transform":
-                st.ctm = a.reshape(4, 4).T.copy()
-            elif name == "ConcatTransform":
-                st.ctm = st.ctm @ a.reshape(4, 4).T
-            else:
-                st.ctm = np.eye(4)
-            return
-        if name == "CoordinateSystem":
-            self.named_cs[args[0]] = st.ctm.copy()
-            return
-        if name == "CoordSysTransform":
-            if args[0] not in self.named_cs:
-                self.note(src, pos, f'CoordSysTransform "{args[0]}": unknown coordinate system, ignored')
-            else:
-                st.ctm = self.named_cs[args[0]].copy()
-            return
-        if name == "ReverseOrientation":
-            st.ro = not st.ro
-            return
-        if name in ("AttributeBegin", "TransformBegin"):
-            self.stack.append((name, st.copy()))
-            return
-        if name in ("AttributeEnd", "TransformEnd"):
-            if not self.stack:
-                raise src.error(pos, f"{name} without a matching {name.replace('End', 'Begin')}", name)
-            kind, saved = self.stack.pop()
-            if name == "TransformEnd":
-                st.ctm = saved.ctm
-            else:
-                self.state = saved
-            return
-        if name == "WorldBegin":
-            if self.in_world:
-                raise src.error(pos, "WorldBegin inside the world block", name)
-            self.in_world = True
-            st.ctm = np.eye(4)
-            self.named_cs["world"] = np.eye(4)
-            return
-        if name == "WorldEnd":
-            return
-        if name in ("Camera", "Film", "Integrator", "Sampler", "PixelFilter", "Accelerator", "ColorSpace",
-                    "Option") and self.in_world:
+        """Apply one parsed directive: its handler in DIRECTIVE_HANDLERS. The rendering options
+        (Camera, Film, ...) are refused inside the world block."""
+        if name in _RENDERING_OPTIONS and self.in_world:
             raise src.error(pos, f"{name} is not allowed inside the world block (after WorldBegin)", name)
-        if name == "Camera":
-            if args[0] not in ("perspective",):
-                raise src.error(pos, f'Camera "{args[0]}" is not supported (only "perspective")', args[0])
-            self.camera = (st.ctm.copy(), params.float("fov", 90.0), src, pos)
-            self.named_cs["camera"] = np.linalg.inv(st.ctm)
-            for k in ("lensradius", "focaldistance"):
-                v = params.float(k)
-                if v is not None and (k == "focaldistance" or v > 0):
-                    self.note(src, pos, f'Camera parameter "float {k}": depth of field is not supported, ignored '
-                                        '(pinhole camera)')
-            self.unused(params, 'Camera "perspective"')
+        self.DIRECTIVE_HANDLERS[name](self, name, args, params, src, pos)
+
+    # transforms: each multiplies the current transformation matrix (CTM) on the right, like pbrt
+    def _on_translate(self, name, args, params, src, pos):
+        m = np.eye(4)
+        m[:3, 3] = args[0]
+        self.state.ctm = self.state.ctm @ m
+
+    def _on_scale(self, name, args, params, src, pos):
+        a = args[0]
+        self.state.ctm = self.state.ctm @ np.diag([a[0], a[1], a[2], 1.0])
+
+    def _on_rotate(self, name, args, params, src, pos):
+        a = args[0]
+        axis = a[1:]
+        if np.linalg.norm(axis) == 0:
+            raise src.error(pos, "Rotate: the axis is zero", name)
+        self.state.ctm = self.state.ctm @ _rotate(axis, a[0])
+
+    def _on_look_at(self, name, args, params, src, pos):
+        a = args[0]
+        self.state.ctm = self.state.ctm @ _look_at(src, pos, a[:3], a[3:6], a[6:9])
+
+    def _on_transform(self, name, args, params, src, pos):
+        self.state.ctm = args[0].reshape(4, 4).T.copy()
+
+    def _on_concat_transform(self, name, args, params, src, pos):
+        self.state.ctm = self.state.ctm @ args[0].reshape(4, 4).T
+
+    def _on_identity(self, name, args, params, src, pos):
+        self.state.ctm = np.eye(4)
+
+    def _on_coordinate_system(self, name, args, params, src, pos):
+        self.named_cs[args[0]] = self.state.ctm.copy()
+
+    def _on_coord_sys_transform(self, name, args, params, src, pos):
+        if args[0] not in self.named_cs:
+            self.note(src, pos, f'CoordSysTransform "{args[0]}": unknown coordinate system, ignored')
+        else:
+            self.state.ctm = self.named_cs[args[0]].copy()
+
+    def _on_reverse_orientation(self, name, args, params, src, pos):
+        self.state.ro = not self.state.ro
+
+    # blocks
+    def _on_block_begin(self, name, args, params, src, pos):
+        """AttributeBegin / TransformBegin: save the graphics state."""
+        self.stack.append((name, self.state.copy()))
+
+    def _on_block_end(self, name, args, params, src, pos):
+        """AttributeEnd restores the saved graphics state, TransformEnd only its transform."""
+        if not self.stack:
+            raise src.error(pos, f"{name} without a matching {name.replace('End', 'Begin')}", name)
+        kind, saved = self.stack.pop()
+        if name == "TransformEnd":
+            self.state.ctm = saved.ctm
+        else:
+            self.state = saved
+
+    def _on_world_begin(self, name, args, params, src, pos):
+        if self.in_world:
+            raise src.error(pos, "WorldBegin inside the world block", name)
+        self.in_world = True
+        self.state.ctm = np.eye(4)
+        self.named_cs["world"] = np.eye(4)
+
+    def _on_world_end(self, name, args, params, src, pos):
+        pass
+
+    # rendering options (before WorldBegin)
+    def _on_camera(self, name, args, params, src, pos):
+        if args[0] not in ("perspective",):
+            raise src.error(pos, f'Camera "{args[0]}" is not supported (only "perspective")', args[0])
+        self.camera = (self.state.ctm.copy(), params.float("fov", 90.0), src, pos)
+        self.named_cs["camera"] = np.linalg.inv(self.state.ctm)
+        for k in ("lensradius", "focaldistance"):
+            v = params.float(k)
+            if v is not None and (k == "focaldistance" or v > 0):
+                self.note(src, pos, f'Camera parameter "float {k}": depth of field is not supported, ignored '
+                                    '(pinhole camera)')
+        self.unused(params, 'Camera "perspective"')
+
+    def _on_film(self, name, args, params, src, pos):
+        xr, yr = params.int("xresolution", 1280), params.int("yresolution", 720)
+        if xr <= 0 or yr <= 0:
+            raise src.error(pos, f"Film: image size must be positive, got {xr}x{yr}", name)
+        self.film = (xr, yr)
+        params.get("filename")          # the output file is chosen at render time (documented)
+        if args[0] not in ("rgb", "gbuffer", "spectral"):
+            self.note(src, pos, f'Film "{args[0]}": unknown film type, treated as "rgb"')
+        self.unused(params, f'Film "{args[0]}"')
+
+    def _on_integrator(self, name, args, params, src, pos):
+        md = params.int("maxdepth", 5)
+        if md < 0:
+            raise src.error(pos, f"Integrator: maxdepth must be >= 0, got {md}", "maxdepth")
+        self.maxdepth = md
+        if args[0] != "path":
+            self.note(src, pos, f'Integrator "{args[0]}": the method is chosen at render time; only '
+                                '"maxdepth" is used (max_segments = maxdepth + 1)')
+        self.unused(params, f'Integrator "{args[0]}"')
+
+    def _on_ignored(self, name, args, params, src, pos):
+        """Sampler, PixelFilter, ... (_IGNORED_DIRECTIVES): noted with the reason, otherwise ignored."""
+        arg = f' "{args[0]}"' if args and isinstance(args[0], str) else ""
+        self.note(src, pos, f"{name}{arg}: not supported, ignored ({_IGNORED_DIRECTIVES[name]})")
+
+    def _on_medium(self, name, args, params, src, pos):
+        self.note(src, pos, f"{name}: participating media are not supported; rendered without them")
+
+    def _on_include(self, name, args, params, src, pos):
+        """Include / Import: parse the named file here (its relative names resolve from its own folder)."""
+        if self.include_depth > 32:
+            raise src.error(pos, f"{name}: nested too deeply (recursive include?)", args[0])
+        f = self.resolve(args[0], src, pos, f"{name} file")
+        self.include_depth += 1
+        self.parse_file(f, str(f))
+        self.include_depth -= 1
+
+    # materials, textures, lights
+    def _on_texture(self, name, args, params, src, pos):
+        self.texture(args, params, src, pos)
+
+    def _on_material(self, name, args, params, src, pos):
+        self.state.material = self.material(args[0], params, src, pos,
+                                            f"{args[0]}#{len(self.builder.materials)}")
+
+    def _on_make_named_material(self, name, args, params, src, pos):
+        mname = args[0]
+        mtype = params.string("type")
+        if mtype is None:
+            raise src.error(pos, f'MakeNamedMaterial "{mname}": required parameter "string type" is missing',
+                            mname)
+        if mname in self.named_materials:
+            self.note(src, pos, f'MakeNamedMaterial "{mname}": redefined, the last definition is used')
+        self.named_materials[mname] = self.material(mtype, params, src, pos, mname)
+
+    def _on_named_material(self, name, args, params, src, pos):
+        if args[0] not in self.named_materials:
+            raise src.error(pos, f"NamedMaterial: unknown material '{args[0]}' (defined: "
+                                 f"{', '.join(self.named_materials) or 'none'})", args[0])
+        self.state.material = self.named_materials[args[0]]
+
+    def _on_area_light_source(self, name, args, params, src, pos):
+        self.area_light(args[0], params, src, pos)
+
+    def _on_light_source(self, name, args, params, src, pos):
+        if args[0] == "infinite":
+            raise src.error(pos, 'LightSource "infinite" (an environment light) is not supported: '
+                                 'the renderer has only area lights; remove it or replace it with '
+                                 'emitting geometry', args[0])
+        self.note(src, pos, f'LightSource "{args[0]}": only area lights are supported; this light is '
+                            'ignored')
+
+    # shapes and object instancing
+    def _on_object_begin(self, name, args, params, src, pos):
+        if self.current_object is not None:
+            raise src.error(pos, "ObjectBegin inside ObjectBegin", args[0])
+        self.stack.append(("ObjectBegin", self.state.copy()))
+        self.current_object = args[0]
+        self.objects[args[0]] = []
+
+    def _on_object_end(self, name, args, params, src, pos):
+        if self.current_object is None:
+            raise src.error(pos, "ObjectEnd without ObjectBegin", name)
+        self.current_object = None
+        if self.stack and self.stack[-1][0] == "ObjectBegin":
+            self.state = self.stack.pop()[1]
+
+    def _on_object_instance(self, name, args, params, src, pos):
+        if args[0] not in self.objects:
+            raise src.error(pos, f"ObjectInstance: unknown object '{args[0]}'", args[0])
+        for rec in self.objects[args[0]]:
+            s2 = rec.state.copy()
+            s2.ctm = self.state.ctm @ rec.state.ctm
+            self.shape(rec.kind, rec.params, s2, rec.src, rec.pos)
+
+    def _on_shape(self, name, args, params, src, pos):
+        """A shape: added now, or recorded for ObjectInstance inside ObjectBegin / ObjectEnd."""
+        if not self.in_world:
+            raise src.error(pos, "Shape before WorldBegin", args[0])
+        if self.current_object is not None:
+            self.objects[self.current_object].append(_ShapeRec(args[0], params, self.state.copy(), src, pos))
             return
-        if name == "Film":
-            xr, yr = params.int("xresolution", 1280), params.int("yresolution", 720)
-            if xr <= 0 or yr <= 0:
-                raise src.error(pos, f"Film: image size must be positive, got {xr}x{yr}", name)
-            self.film = (xr, yr)
-            params.get("filename")          # the output file is chosen at render time (documented)
-            if args[0] not in ("rgb", "gbuffer", "spectral"):
-                self.note(src, pos, f'Film "{args[0]}": unknown film type, treated as "rgb"')
-            self.unused(params, f'Film "{args[0]}"')
-            return
-        if name == "Integrator":
-            md = params.int("maxdepth", 5)
-            if md < 0:
-                raise src.error(pos, f"Integrator: maxdepth must be >= 0, got {md}", "maxdepth")
-            self.maxdepth = md
-            if args[0] != "path":
-                self.note(src, pos, f'Integrator "{args[0]}": the method is chosen at render time; only '
-                                    '"maxdepth" is used (max_segments = maxdepth + 1)')
-            self.unused(params, f'Integrator "{args[0]}"')
-            return
-        if name in ("Sampler", "PixelFilter", "Accelerator", "ColorSpace", "Option", "Attribute",
-                    "ActiveTransform", "TransformTimes"):
-            what = {"Sampler": "the renderer uses its own sampler",
-                    "PixelFilter": "the film uses a box filter of one pixel",
-                    "Accelerator": "the renderer builds its own BVH",
-                    "ColorSpace": "colours are taken as linear sRGB",
-                    "Option": "ignored", "Attribute": "ignored",
-                    "ActiveTransform": "no motion blur", "TransformTimes": "no motion blur"}[name]
-            arg = f' "{args[0]}"' if args and isinstance(args[0], str) else ""
-            self.note(src, pos, f"{name}{arg}: not supported, ignored ({what})")
-            return
-        if name in ("MakeNamedMedium", "MediumInterface"):
-            self.note(src, pos, f"{name}: participating media are not supported; rendered without them")
-            return
-        if name == "Include" or name == "Import":
-            if self.include_depth > 32:
-                raise src.error(pos, f"{name}: nested too deeply (recursive include?)", args[0])
-            f = self.resolve(args[0], src, pos, f"{name} file")
-            self.include_depth += 1
-            self.parse_file(f, str(f))
-            self.include_depth -= 1
-            return
-        if name == "Texture":
-            self.texture(args, params, src, pos)
-            return
-        if name == "Material":
-            self.state.material = self.material(args[0], params, src, pos, f"{args[0]}#{len(self.materials)}")
-            return
-        if name == "MakeNamedMaterial":
-            mname = args[0]
-            mtype = params.string("type")
-            if mtype is None:
-                raise src.error(pos, f'MakeNamedMaterial "{mname}": required parameter "string type" is missing',
-                                mname)
-            if mname in self.named_materials:
-                self.note(src, pos, f'MakeNamedMaterial "{mname}": redefined, the last definition is used')
-            self.named_materials[mname] = self.material(mtype, params, src, pos, mname)
-            return
-        if name == "NamedMaterial":
-            if args[0] not in self.named_materials:
-                raise src.error(pos, f"NamedMaterial: unknown material '{args[0]}' (defined: "
-                                     f"{', '.join(self.named_materials) or 'none'})", args[0])
-            self.state.material = self.named_materials[args[0]]
-            return
-        if name == "AreaLightSource":
-            self.area_light(args[0], params, src, pos)
-            return
-        if name == "LightSource":
-            if args[0] == "infinite":
-                raise src.error(pos, 'LightSource "infinite" (an environment light) is not supported: '
-                                     'the renderer has only area lights; remove it or replace it with '
-                                     'emitting geometry', args[0])
-            self.note(src, pos, f'LightSource "{args[0]}": only area lights are supported; this light is '
-                                'ignored')
-            return
-        if name == "ObjectBegin":
-            if self.current_object is not None:
-                raise src.error(pos, "ObjectBegin inside ObjectBegin", args[0])
-            self.stack.append(("ObjectBegin", st.copy()))
-            self.current_object = args[0]
-            self.objects[args[0]] = []
-            return
-        if name == "ObjectEnd":
-            if self.current_object is None:
-                raise src.error(pos, "ObjectEnd without ObjectBegin", name)
-            self.current_object = None
-            if self.stack and self.stack[-1][0] == "ObjectBegin":
-                self.state = self.stack.pop()[1]
-            return
-        if name == "ObjectInstance":
-            if args[0] not in self.objects:
-                raise src.error(pos, f"ObjectInstance: unknown object '{args[0]}'", args[0])
-            for rec in self.objects[args[0]]:
-                s2 = rec.state.copy()
-                s2.ctm = st.ctm @ rec.state.ctm
-                self.shape(rec.kind, rec.params, s2, rec.src, rec.pos)
-            return
-        if name == "Shape":
-            if not self.in_world:
-                raise src.error(pos, "Shape before WorldBegin", args[0])
-            if self.current_object is not None:
-                self.objects[self.current_object].append(_ShapeRec(args[0], params, st.copy(), src, pos))
-                return
-            self.shape(args[0], params, st.copy(), src, pos)
-            return
-        raise src.error(pos, f"directive '{name}' is not handled", name)   # pragma: no cover
+        self.shape(args[0], params, self.state.copy(), src, pos)
+
+    DIRECTIVE_HANDLERS = {
+        "Translate": _on_translate, "Scale": _on_scale, "Rotate": _on_rotate, "LookAt": _on_look_at,
+        "Transform": _on_transform, "ConcatTransform": _on_concat_transform, "Identity": _on_identity,
+        "CoordinateSystem": _on_coordinate_system, "CoordSysTransform": _on_coord_sys_transform,
+        "ReverseOrientation": _on_reverse_orientation,
+        "AttributeBegin": _on_block_begin, "TransformBegin": _on_block_begin,
+        "AttributeEnd": _on_block_end, "TransformEnd": _on_block_end,
+        "WorldBegin": _on_world_begin, "WorldEnd": _on_world_end,
+        "Camera": _on_camera, "Film": _on_film, "Integrator": _on_integrator,
+        **dict.fromkeys(_IGNORED_DIRECTIVES, _on_ignored),
+        "MakeNamedMedium": _on_medium, "MediumInterface": _on_medium,
+        "Include": _on_include, "Import": _on_include,
+        "Texture": _on_texture, "Material": _on_material, "MakeNamedMaterial": _on_make_named_material,
+        "NamedMaterial": _on_named_material, "AreaLightSource": _on_area_light_source,
+        "LightSource": _on_light_source,
+        "ObjectBegin": _on_object_begin, "ObjectEnd": _on_object_end, "ObjectInstance": _on_object_instance,
+        "Shape": _on_shape,
+    }
 
     # ------------------------------------------------------------------------------- colours
     def rgb(self, params: Params, name, default=None, src=None, pos=0):
@@ -628,23 +666,7 @@ class _Importer:
         if p.type == "spectrum":
             v = p.values
             if isinstance(v, list) and len(v) == 1 and isinstance(v[0], str):
-                sname = v[0]
-                if sname in NAMED_SPECTRA:
-                    return NAMED_SPECTRA[sname]
-                f = self.resolve(sname, p.src, p.pos, "spectrum file", required=False)
-                if f is None:
-                    raise params._err(p, f"unknown named spectrum or missing file '{sname}' (known names: "
-                                         f"{', '.join(NAMED_SPECTRA)})")
-                try:
-                    data = np.array(" ".join(line.split("#")[0] for line in
-                                             f.read_text().splitlines()).split(), dtype=np.float64)
-                except ValueError:
-                    raise params._err(p, f"spectrum file '{f}' is not a list of (wavelength value) pairs") from None
-                if data.size < 2 or data.size % 2:
-                    raise params._err(p, f"spectrum file '{f}': expected (wavelength value) pairs")
-                self.note(p.src, p.pos, f"spectrum file '{sname}': sampled at "
-                                        f"{', '.join(f'{w:g}' for w in RGB_WAVELENGTHS)} nm for R, G, B")
-                return _sampled_to_rgb(data[0::2], data[1::2])
+                return self.named_spectrum(params, p, v[0])
             data = params.nums(p, multiple=2)
             if data.size < 2:
                 raise params._err(p, "expected (wavelength value) pairs")
@@ -656,6 +678,26 @@ class _Importer:
                                     "for a diffuse reflectance; the default value is used")
             return default
         raise params._err(p, "expected type rgb, spectrum, blackbody or float")
+
+    def named_spectrum(self, params: Params, p: Param, sname: str) -> tuple:
+        """A spectrum parameter given by name: one of NAMED_SPECTRA, or a file of (wavelength value)
+        pairs sampled at RGB_WAVELENGTHS."""
+        if sname in NAMED_SPECTRA:
+            return NAMED_SPECTRA[sname]
+        f = self.resolve(sname, p.src, p.pos, "spectrum file", required=False)
+        if f is None:
+            raise params._err(p, f"unknown named spectrum or missing file '{sname}' (known names: "
+                                 f"{', '.join(NAMED_SPECTRA)})")
+        try:
+            data = np.array(" ".join(line.split("#")[0] for line in
+                                     f.read_text().splitlines()).split(), dtype=np.float64)
+        except ValueError:
+            raise params._err(p, f"spectrum file '{f}' is not a list of (wavelength value) pairs") from None
+        if data.size < 2 or data.size % 2:
+            raise params._err(p, f"spectrum file '{f}': expected (wavelength value) pairs")
+        self.note(p.src, p.pos, f"spectrum file '{sname}': sampled at "
+                                f"{', '.join(f'{w:g}' for w in RGB_WAVELENGTHS)} nm for R, G, B")
+        return _sampled_to_rgb(data[0::2], data[1::2])
 
     def reflectance(self, params: Params, name, default):
         """(rgb, texture index or -1, uv mapping or None) of a reflectance parameter."""
@@ -674,6 +716,7 @@ class _Importer:
 
     # ------------------------------------------------------------------------------ textures
     def texture(self, args, params: Params, src: Source, pos: int):
+        """Texture "name" "class" "type": a named constant colour or image for reflectance parameters."""
         tname, tclass, ttype = args
         if tclass not in ("spectrum", "float", "color"):
             raise src.error(pos, f'Texture "{tname}": the class must be "spectrum" or "float", got "{tclass}"',
@@ -692,8 +735,8 @@ class _Importer:
             inner, tex, mp = self.reflectance(params, "tex", (1.0, 1.0, 1.0))
             sc = params.float("scale", 1.0)
             if tex >= 0:
-                self.textures.append((self.textures[tex] * sc).astype(np.float32))
-                self.tex_named[tname] = ("image", len(self.textures) - 1, mp)
+                scaled = self.builder.add_texture((self.builder.textures[tex] * sc).astype(np.float32))
+                self.tex_named[tname] = ("image", scaled, mp)
             else:
                 self.tex_named[tname] = ("const", tuple(c * sc for c in inner))
             self.unused(params, f'Texture "{ttype}"')
@@ -704,6 +747,11 @@ class _Importer:
             params.items.clear()
             self.tex_named[tname] = ("const", (0.5, 0.5, 0.5))
             return
+        self.tex_named[tname] = self.image_texture(tname, params, src, pos)
+
+    def image_texture(self, tname, params: Params, src: Source, pos: int):
+        """Texture "imagemap" -> ("image", texture index, uv mapping or None); a missing file (noted)
+        -> ("const", 0.5 grey). Each (file, encoding, scale, invert) is read once."""
         fname = params.string("filename")
         if fname is None:
             raise src.error(pos, f'Texture "{tname}": required parameter "string filename" is missing', tname)
@@ -729,8 +777,7 @@ class _Importer:
         if f is None:
             self.note(src, pos, f'Texture "{tname}": image file "{fname}" not found; replaced by a constant '
                                 '0.5 grey')
-            self.tex_named[tname] = ("const", (0.5, 0.5, 0.5))
-            return
+            return ("const", (0.5, 0.5, 0.5))
         key = (os.path.abspath(f), encoding, scale, invert)
         if key not in self.tex_cache:
             img = _read_texture(f, encoding, src, pos)
@@ -738,119 +785,145 @@ class _Importer:
                 img = np.clip(1.0 - img, 0.0, None)
             if scale != 1.0:
                 img = img * scale
-            self.textures.append(np.ascontiguousarray(img, dtype=np.float32))
-            self.tex_cache[key] = len(self.textures) - 1
-        self.tex_named[tname] = ("image", self.tex_cache[key],
-                                 None if uvmap == (1.0, 1.0, 0.0, 0.0) else uvmap)
+            self.tex_cache[key] = self.builder.add_texture(np.ascontiguousarray(img, dtype=np.float32))
+        return ("image", self.tex_cache[key], None if uvmap == (1.0, 1.0, 0.0, 0.0) else uvmap)
 
     # ----------------------------------------------------------------------------- materials
     def add_material(self, m: Optional[MaterialDesc], uvmap=None) -> Optional[int]:
         if m is None:
             return -1
-        self.materials.append(m)
-        i = len(self.materials) - 1
+        i = self.builder.add_material(m)
         if uvmap is not None:
             self.mat_uvmap[i] = uvmap
         return i
 
     def material(self, mtype, params: Params, src: Source, pos: int, name: str) -> int:
+        """A Material / MakeNamedMaterial of type ``mtype`` -> a material index (-1: shapes using it are
+        skipped): its handler in MATERIAL_HANDLERS; an unknown type becomes a 0.5 grey diffuse."""
+        handler = self.MATERIAL_HANDLERS.get(mtype, _Importer._unsupported_material)
+        return handler(self, mtype, params, src, pos, name)
+
+    def _diffuse_material(self, mtype, params, src, pos, name):
+        key = "reflectance" if mtype == "diffuse" else "Kd"
+        rgb, tex, mp = self.reflectance(params, key, (0.5, 0.5, 0.5))
+        if mtype == "matte":
+            params.get("sigma")
+        self.unused(params, f'Material "{mtype}"')
+        return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=_clamp01(rgb), texture=tex), mp)
+
+    def _layered_as_diffuse(self, mtype, params, src, pos, name):
+        """coateddiffuse, plastic, ...: the diffuse base layer only."""
+        key = "reflectance" if mtype in ("coateddiffuse", "diffusetransmission") else "Kd"
+        rgb, tex, mp = self.reflectance(params, key, (0.5, 0.5, 0.5))
+        self.note(src, pos, f'Material "{mtype}": approximated as "diffuse" with its {key} (the coating / '
+                            'specular layer / transmission is dropped)')
+        params.items.clear()
+        return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=_clamp01(rgb), texture=tex), mp)
+
+    def _conductor_material(self, mtype, params, src, pos, name):
+        """conductor, metal (pbrt-v3) and coatedconductor (its conductor.* parameters): GGX with the
+        (eta, k) or the reflectance given; effectively smooth (alpha < 1e-3) -> a tinted mirror."""
         what = f'Material "{mtype}"'
-        if mtype in ("diffuse", "matte"):
-            key = "reflectance" if mtype == "diffuse" else "Kd"
-            rgb, tex, mp = self.reflectance(params, key, (0.5, 0.5, 0.5))
-            if mtype == "matte":
-                params.get("sigma")
-            self.unused(params, what)
-            return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=_clamp01(rgb), texture=tex), mp)
-        if mtype in ("coateddiffuse", "plastic", "substrate", "uber", "translucent", "diffusetransmission"):
-            key = "reflectance" if mtype in ("coateddiffuse", "diffusetransmission") else "Kd"
-            rgb, tex, mp = self.reflectance(params, key, (0.5, 0.5, 0.5))
-            self.note(src, pos, f'Material "{mtype}": approximated as "diffuse" with its {key} (the coating / '
-                                'specular layer / transmission is dropped)')
+        pre = "conductor." if mtype == "coatedconductor" else ""
+        if mtype == "coatedconductor":
+            self.note(src, pos, 'Material "coatedconductor": approximated as "conductor" with its '
+                                'conductor.* parameters (the dielectric coating is dropped)')
+        refl = self.rgb(params, pre + "reflectance")
+        if refl is not None:
+            eta, k = ior_from_reflectance(refl)
+            params.get(pre + "eta"), params.get(pre + "k")
+        else:
+            eta = self.rgb(params, pre + "eta", NAMED_SPECTRA["metal-Cu-eta"])
+            k = self.rgb(params, pre + "k", NAMED_SPECTRA["metal-Cu-k"])
+        rough = params.float(pre + "roughness", 0.0 if mtype != "metal" else 0.01)
+        ur = params.float(pre + "uroughness", rough)
+        vr = params.float(pre + "vroughness", rough)
+        remap = params.bool("remaproughness", True)
+        if ur != vr:
+            self.note(src, pos, f'{what}: anisotropic roughness (uroughness {ur:g} != vroughness {vr:g}) '
+                                'replaced by their mean (isotropic GGX)')
+        r = 0.5 * (ur + vr)
+        if r < 0:
+            raise src.error(pos, f"{what}: roughness must be >= 0, got {r:g}", "roughness")
+        alpha = math.sqrt(r) if remap else r
+        if mtype == "coatedconductor":
             params.items.clear()
-            return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=_clamp01(rgb), texture=tex), mp)
-        if mtype in ("conductor", "metal", "coatedconductor"):
-            pre = "conductor." if mtype == "coatedconductor" else ""
-            if mtype == "coatedconductor":
-                self.note(src, pos, 'Material "coatedconductor": approximated as "conductor" with its '
-                                    'conductor.* parameters (the dielectric coating is dropped)')
-            refl = self.rgb(params, pre + "reflectance")
-            if refl is not None:
-                r = np.clip(np.asarray(refl, float), 0.0, 0.9999)
-                eta, k = (1.0, 1.0, 1.0), tuple(float(x) for x in 2 * np.sqrt(r) / np.sqrt(1 - r))
-                params.get(pre + "eta"), params.get(pre + "k")
-            else:
-                eta = self.rgb(params, pre + "eta", NAMED_SPECTRA["metal-Cu-eta"])
-                k = self.rgb(params, pre + "k", NAMED_SPECTRA["metal-Cu-k"])
-            rough = params.float(pre + "roughness", 0.0 if mtype != "metal" else 0.01)
-            ur = params.float(pre + "uroughness", rough)
-            vr = params.float(pre + "vroughness", rough)
-            remap = params.bool("remaproughness", True)
-            if ur != vr:
-                self.note(src, pos, f'{what}: anisotropic roughness (uroughness {ur:g} != vroughness {vr:g}) '
-                                    'replaced by their mean (isotropic GGX)')
-            r = 0.5 * (ur + vr)
-            if r < 0:
-                raise src.error(pos, f"{what}: roughness must be >= 0, got {r:g}", "roughness")
-            alpha = math.sqrt(r) if remap else r
-            if mtype == "coatedconductor":
-                params.items.clear()
-            self.unused(params, what)
-            if alpha < 1e-3:
-                self.note(src, pos, f'{what} with roughness {r:g}: a smooth conductor, imported as a "mirror" '
-                                    'tinted with its Fresnel reflectance at normal incidence')
-                return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=_f0(eta, k)))
-            if alpha > 1.0:
-                self.note(src, pos, f"{what}: GGX alpha {alpha:g} clamped to 1")
-                alpha = 1.0
-            return self.add_material(MaterialDesc(name, MAT_CONDUCTOR, albedo=(1.0, 1.0, 1.0), alpha=alpha,
-                                                  eta=tuple(float(x) for x in eta), k=tuple(float(x) for x in k)))
-        if mtype in ("dielectric", "glass", "thindielectric"):
-            key = "eta" if mtype != "glass" or "eta" in params else "index"
-            p = params.items.get(key)
-            if p is not None and p.type == "spectrum":
-                rgb = self.rgb(params, key)
-                eta = float(np.mean(rgb))
-                if max(rgb) - min(rgb) > 1e-6:
-                    self.note(src, pos, f"{what}: a dispersive eta is replaced by its mean {eta:g}")
-            else:
-                eta = params.float(key, 1.5)
-            rough = params.float("roughness", 0.0)
-            ur, vr = params.float("uroughness", rough), params.float("vroughness", rough)
-            params.get("remaproughness")
-            if mtype == "glass":
-                params.get("Kr"), params.get("Kt")
-            if max(ur, vr) > 0:
-                self.note(src, pos, f"{what}: rough dielectrics are not supported; imported as smooth glass")
-            if mtype == "thindielectric":
-                self.note(src, pos, 'Material "thindielectric": imported as a (thick) smooth "dielectric"')
-            self.unused(params, what)
-            if not eta > 0:
-                raise src.error(pos, f"{what}: eta must be > 0, got {eta:g}", "eta")
-            if eta == 1.0:
-                self.note(src, pos, f"{what} with eta 1: an invisible interface; shapes using it are skipped")
-                return self.add_material(None)
-            return self.add_material(MaterialDesc(name, MAT_DIELECTRIC, albedo=(1.0, 1.0, 1.0), ior=eta))
-        if mtype == "mirror":
-            rgb = self.rgb(params, "Kr", (0.9, 0.9, 0.9))
-            self.unused(params, what)
-            return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=_clamp01(rgb)))
-        if mtype in ("interface", "", "none"):
-            self.note(src, pos, f'Material "{mtype}": a medium boundary; shapes using it are skipped (no media)')
-            params.items.clear()
+        self.unused(params, what)
+        if alpha < 1e-3:
+            self.note(src, pos, f'{what} with roughness {r:g}: a smooth conductor, imported as a "mirror" '
+                                'tinted with its Fresnel reflectance at normal incidence')
+            return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=normal_incidence_reflectance(eta, k)))
+        if alpha > 1.0:
+            self.note(src, pos, f"{what}: GGX alpha {alpha:g} clamped to 1")
+            alpha = 1.0
+        return self.add_material(MaterialDesc(name, MAT_CONDUCTOR, albedo=(1.0, 1.0, 1.0), alpha=alpha,
+                                              eta=tuple(float(x) for x in eta), k=tuple(float(x) for x in k)))
+
+    def _dielectric_material(self, mtype, params, src, pos, name):
+        """dielectric, glass (pbrt-v3), thindielectric: a smooth dielectric with the mean eta."""
+        what = f'Material "{mtype}"'
+        key = "eta" if mtype != "glass" or "eta" in params else "index"
+        p = params.items.get(key)
+        if p is not None and p.type == "spectrum":
+            rgb = self.rgb(params, key)
+            eta = float(np.mean(rgb))
+            if max(rgb) - min(rgb) > 1e-6:
+                self.note(src, pos, f"{what}: a dispersive eta is replaced by its mean {eta:g}")
+        else:
+            eta = params.float(key, 1.5)
+        rough = params.float("roughness", 0.0)
+        ur, vr = params.float("uroughness", rough), params.float("vroughness", rough)
+        params.get("remaproughness")
+        if mtype == "glass":
+            params.get("Kr"), params.get("Kt")
+        if max(ur, vr) > 0:
+            self.note(src, pos, f"{what}: rough dielectrics are not supported; imported as smooth glass")
+        if mtype == "thindielectric":
+            self.note(src, pos, 'Material "thindielectric": imported as a (thick) smooth "dielectric"')
+        self.unused(params, what)
+        if not eta > 0:
+            raise src.error(pos, f"{what}: eta must be > 0, got {eta:g}", "eta")
+        if eta == 1.0:
+            self.note(src, pos, f"{what} with eta 1: an invisible interface; shapes using it are skipped")
             return self.add_material(None)
-        if mtype == "mix":
-            names = params.get("materials")
-            params.items.clear()
-            if names is not None and isinstance(names.values, list) and names.values and \
-                    names.values[0] in self.named_materials:
-                self.note(src, pos, 'Material "mix": replaced by its first material')
-                return self.named_materials[names.values[0]]
-            self.note(src, pos, 'Material "mix": not supported, replaced by a 0.5 grey diffuse')
-            return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=(0.5, 0.5, 0.5)))
+        return self.add_material(MaterialDesc(name, MAT_DIELECTRIC, albedo=(1.0, 1.0, 1.0), ior=eta))
+
+    def _mirror_material(self, mtype, params, src, pos, name):
+        rgb = self.rgb(params, "Kr", (0.9, 0.9, 0.9))
+        self.unused(params, f'Material "{mtype}"')
+        return self.add_material(MaterialDesc(name, MAT_MIRROR, albedo=_clamp01(rgb)))
+
+    def _interface_material(self, mtype, params, src, pos, name):
+        self.note(src, pos, f'Material "{mtype}": a medium boundary; shapes using it are skipped (no media)')
+        params.items.clear()
+        return self.add_material(None)
+
+    def _mix_material(self, mtype, params, src, pos, name):
+        """mix: its first material when that is a named material already defined."""
+        names = params.get("materials")
+        params.items.clear()
+        if names is not None and isinstance(names.values, list) and names.values and \
+                names.values[0] in self.named_materials:
+            self.note(src, pos, 'Material "mix": replaced by its first material')
+            return self.named_materials[names.values[0]]
+        self.note(src, pos, 'Material "mix": not supported, replaced by a 0.5 grey diffuse')
+        return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=(0.5, 0.5, 0.5)))
+
+    def _unsupported_material(self, mtype, params, src, pos, name):
         self.note(src, pos, f'Material "{mtype}": not supported, replaced by a 0.5 grey diffuse')
         params.items.clear()
         return self.add_material(MaterialDesc(name, MAT_DIFFUSE, albedo=(0.5, 0.5, 0.5)))
+
+    MATERIAL_HANDLERS = {
+        "diffuse": _diffuse_material, "matte": _diffuse_material,
+        **dict.fromkeys(("coateddiffuse", "plastic", "substrate", "uber", "translucent", "diffusetransmission"),
+                        _layered_as_diffuse),
+        **dict.fromkeys(("conductor", "metal", "coatedconductor"), _conductor_material),
+        **dict.fromkeys(("dielectric", "glass", "thindielectric"), _dielectric_material),
+        "mirror": _mirror_material,
+        **dict.fromkeys(("interface", "", "none"), _interface_material),
+        "mix": _mix_material,
+    }
 
     def area_light(self, ltype, params: Params, src, pos):
         if ltype != "diffuse":
@@ -880,90 +953,91 @@ class _Importer:
         return self.default_material
 
     def shape(self, kind, params: Params, st: GState, src: Source, pos: int):
+        """A Shape (or an instance of one) with the graphics state ``st``: its triangles, in world space,
+        through add_tris, or an analytic sphere. Shapes with a skipped material (-1) are skipped."""
         self.n_shapes += 1
         mi = self.current_material(st)
-        what = f'Shape "{kind}"'
         label = f"{kind}_{self.n_shapes - 1}"
-        source = None
         if mi < 0:
             params.items.clear()
             return
-        if kind in ("trianglemesh", "loopsubdiv", "bilinearmesh"):
-            P = params.points("P", ("point3",), 3)
-            if P is None:
-                raise src.error(pos, f'{what}: required parameter "point3 P" is missing', kind)
-            P = P[0]
-            per = 4 if kind == "bilinearmesh" else 3
-            ind = params.ints("indices", multiple=per)
-            if ind is None:
-                if len(P) != per:
-                    raise src.error(pos, f'{what}: "integer indices" is required unless there are exactly '
-                                         f'{per} vertices (got {len(P)})', kind)
-                idx, ip = np.arange(per), None
-            else:
-                idx, ip = ind
-            if kind == "loopsubdiv":
-                self.note(src, pos, 'Shape "loopsubdiv": the control mesh is rendered without subdivision')
-                params.get("levels")
-            if idx.size and (idx.min() < 0 or idx.max() >= len(P)):
-                raise (ip.src.error(ip.pos, f"{what}: index {int(idx.max() if idx.max() >= len(P) else idx.min())}"
-                                    f" out of range (there are {len(P)} vertices)", ip.decl))
-            N = params.points("N", ("normal3",), 3)
-            uvp = params.points("uv", ("point2", "float"), 2) if "uv" in params else params.points("st", ("point2", "float"), 2)
-            for nm, arr in (("N", N), ("uv", uvp)):
-                if arr is not None and len(arr[0]) != len(P):
-                    raise arr[1].src.error(arr[1].pos, f"{what}: {arr[1].decl} has {len(arr[0])} entries, "
-                                                       f"expected one per vertex ({len(P)})", arr[1].decl)
-            N = None if N is None else N[0]
-            uv = None if uvp is None else uvp[0]
-            params.get("S")
-            if "S" in params.items:
-                self.note(src, pos, f'{what} parameter "vector3 S": tangents are not used')
-            if "faceIndices" in params.items:
-                params.get("faceIndices")
-            if kind == "bilinearmesh":
-                q = idx.reshape(-1, 4)
-                tri = np.concatenate([q[:, [0, 1, 3]], q[:, [0, 3, 2]]], axis=1).reshape(-1, 3)
-                if uv is None:
-                    quv = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], float)
-                    uvs = np.concatenate([np.broadcast_to(quv[[0, 1, 3]], (len(q), 3, 2)),
-                                          np.broadcast_to(quv[[0, 3, 2]], (len(q), 3, 2))],
-                                         axis=1).reshape(-1, 3, 2)
-                else:
-                    uvs = uv[tri]
-            else:
-                tri = idx.reshape(-1, 3)
-                uvs = None if uv is None else uv[tri]
-            p = P[tri]
-            n = None if N is None else N[tri]
-        elif kind == "plymesh":
-            fname = params.string("filename")
-            if fname is None:
-                raise src.error(pos, f'{what}: required parameter "string filename" is missing', kind)
-            f = self.resolve(fname, src, pos, "mesh file")
-            key = os.path.abspath(f)
-            if key not in self.mesh_cache:
-                from ..scene import mesh as _mesh
-                from ..scene.validate import Ctx
-                self.mesh_cache[key] = _mesh.load_mesh(Ctx(f"{src.label}: line {src.line(pos)}"), f,
-                                                       None, f"'{fname}'")
-            tris = self.mesh_cache[key]
-            p, n, uvs, source = tris.positions, tris.normals, tris.uvs, tris.source
-            if n is not None and not np.isfinite(n).all():
-                n = np.where(np.isfinite(n), n, 0.0)
-            if params.get("displacement") is not None:
-                self.note(src, pos, f'{what} parameter "texture displacement": not supported, ignored')
-            params.get("edgelength")
-            label = Path(fname).stem
-        elif kind == "sphere":
+        if kind == "sphere":
             self.sphere(params, st, src, pos, mi, label)
             return
+        source = None
+        if kind in ("trianglemesh", "loopsubdiv", "bilinearmesh"):
+            p, n, uvs = self.mesh_triangles(kind, params, src, pos)
+        elif kind == "plymesh":
+            p, n, uvs, source, label = self.ply_triangles(params, src, pos)
         else:
-            self.note(src, pos, f'{what}: shape type not supported, skipped')
+            self.note(src, pos, f'Shape "{kind}": shape type not supported, skipped')
             params.items.clear()
             return
-        self.unused(params, what)
+        self.unused(params, f'Shape "{kind}"')
         self.add_tris(p, n, uvs, st, mi, label, kind, source, src, pos)
+
+    def mesh_triangles(self, kind, params: Params, src: Source, pos: int):
+        """trianglemesh / loopsubdiv (its control mesh) / bilinearmesh (each quad split in two) ->
+        per-corner (positions, normals or None, uvs or None) in object space."""
+        what = f'Shape "{kind}"'
+        P = params.points("P", ("point3",), 3)
+        if P is None:
+            raise src.error(pos, f'{what}: required parameter "point3 P" is missing', kind)
+        P = P[0]
+        per = 4 if kind == "bilinearmesh" else 3
+        ind = params.ints("indices", multiple=per)
+        if ind is None:
+            if len(P) != per:
+                raise src.error(pos, f'{what}: "integer indices" is required unless there are exactly '
+                                     f'{per} vertices (got {len(P)})', kind)
+            idx, ip = np.arange(per), None
+        else:
+            idx, ip = ind
+        if kind == "loopsubdiv":
+            self.note(src, pos, 'Shape "loopsubdiv": the control mesh is rendered without subdivision')
+            params.get("levels")
+        if idx.size and (idx.min() < 0 or idx.max() >= len(P)):
+            raise (ip.src.error(ip.pos, f"{what}: index {int(idx.max() if idx.max() >= len(P) else idx.min())}"
+                                f" out of range (there are {len(P)} vertices)", ip.decl))
+        N = params.points("N", ("normal3",), 3)
+        uvp = params.points("uv", ("point2", "float"), 2) if "uv" in params else params.points("st", ("point2", "float"), 2)
+        for arr in (N, uvp):
+            if arr is not None and len(arr[0]) != len(P):
+                raise arr[1].src.error(arr[1].pos, f"{what}: {arr[1].decl} has {len(arr[0])} entries, "
+                                                   f"expected one per vertex ({len(P)})", arr[1].decl)
+        N = None if N is None else N[0]
+        uv = None if uvp is None else uvp[0]
+        params.get("S")
+        if "S" in params.items:
+            self.note(src, pos, f'{what} parameter "vector3 S": tangents are not used')
+        if "faceIndices" in params.items:
+            params.get("faceIndices")
+        if kind == "bilinearmesh":
+            tri, uvs = _bilinear_triangles(idx.reshape(-1, 4), uv)
+        else:
+            tri = idx.reshape(-1, 3)
+            uvs = None if uv is None else uv[tri]
+        return P[tri], None if N is None else N[tri], uvs
+
+    def ply_triangles(self, params: Params, src: Source, pos: int):
+        """plymesh -> (positions, normals, uvs, source file, label = the file's stem); each file is read
+        once (instanced shapes share it)."""
+        what = 'Shape "plymesh"'
+        fname = params.string("filename")
+        if fname is None:
+            raise src.error(pos, f'{what}: required parameter "string filename" is missing', "plymesh")
+        f = self.resolve(fname, src, pos, "mesh file")
+        key = os.path.abspath(f)
+        if key not in self.mesh_cache:
+            self.mesh_cache[key] = load_mesh(Ctx(f"{src.label}: line {src.line(pos)}"), f, None, f"'{fname}'")
+        tris = self.mesh_cache[key]
+        n = tris.normals
+        if n is not None and not np.isfinite(n).all():
+            n = np.where(np.isfinite(n), n, 0.0)
+        if params.get("displacement") is not None:
+            self.note(src, pos, f'{what} parameter "texture displacement": not supported, ignored')
+        params.get("edgelength")
+        return tris.positions, n, tris.uvs, tris.source, Path(fname).stem
 
     def sphere(self, params, st: GState, src, pos, mi, label):
         r = params.float("radius", 1.0)
@@ -989,12 +1063,9 @@ class _Importer:
             self.note(src, pos, 'Shape "sphere": ReverseOrientation on an analytic sphere is not supported '
                                 '(its normal stays outward)')
         c = apply_points(st.ctm, np.zeros(3))
-        self.infos.append(ShapeInfo(label, "sphere", self.n_tri, 0, self.materials[mi].name, False, None))
-        self.spheres.append([*c, r * sc])
-        self.sphere_mat.append(mi)
+        self.builder.add_sphere(c, r * sc, mi, name=label)
 
     def add_tris(self, p, n, uv, st: GState, mi, label, kind, source, src, pos):
-        from ..scene.loader import _drop_degenerate, _clean_normals
         m = st.ctm
         det = np.linalg.det(m[:3, :3])
         if not np.isfinite(det) or abs(det) < 1e-300:
@@ -1022,34 +1093,38 @@ class _Importer:
         p32 = pw.astype(np.float32)
         if not np.isfinite(p32).all():
             raise src.error(pos, f'Shape "{kind}": vertices overflow float32 after the transform', kind)
-        keep = _drop_degenerate(p32) if len(p32) else np.zeros(0, bool)
-        dropped = int(len(keep) - np.count_nonzero(keep))
+        emission, two_sided = st.area if st.area is not None else ((0.0, 0.0, 0.0), False)
+        dropped = self.builder.add_triangles(p32, n, uv, mi, name=label, kind=kind, emission=emission,
+                                             two_sided=two_sided, source=source)
         if dropped:
             if self.dropped[0] == 0:
                 self.dropped[2] = f"{Path(src.label).name}:{src.line(pos)}"
             self.dropped[0] += dropped
             self.dropped[1] += 1
-            p32 = p32[keep]
-            n = None if n is None else n[keep]
-            uv = None if uv is None else uv[keep]
-        t = len(p32)
-        emission = st.area[0] if st.area is not None else (0.0, 0.0, 0.0)
-        self.pos.append(p32)
-        self.nrm.append(np.zeros((t, 3, 3), np.float32) if n is None else _clean_normals(n).astype(np.float32))
-        self.uvs.append(np.zeros((t, 3, 2), np.float32) if uv is None else uv.astype(np.float32))
-        self.tmat.append(np.full(t, mi, np.int32))
-        self.temi.append(np.broadcast_to(np.asarray(emission, np.float32), (t, 3)))
-        self.two.append(np.full(t, st.area is not None and st.area[1], bool))
-        self.infos.append(ShapeInfo(label, kind, self.n_tri, t, self.materials[mi].name,
-                                    t > 0 and max(emission) > 0, source))
-        self.n_tri += t
 
     # --------------------------------------------------------------------------------- build
     def build(self) -> Scene:
+        """The Scene of everything parsed; the warning of what was approximated is given here."""
         if self.stack:
             kind = self.stack[-1][0]
             raise SceneError(f"{kind} without a matching {kind.replace('Begin', 'End')} at the end of the "
                              "file", file=self.label)
+        camera = self.camera_desc()
+        if not self.builder.has_light:
+            raise SceneError("scene has no area light (AreaLightSource \"diffuse\" on a shape): nothing "
+                             "would be lit", file=self.label)
+        if not self.builder.materials:
+            self.current_material(GState())
+        if self.dropped[0]:
+            d, k, loc = self.dropped
+            self.notes[f"{d} degenerate (zero-area) triangle{'s' if d != 1 else ''} dropped, in {k} "
+                       f"shape{'s' if k != 1 else ''}"] = [loc, 1]
+        return self.builder.build(camera, max_segments=self.maxdepth + 1, source=str(self.main),
+                                  warnings=self.import_warnings())
+
+    def camera_desc(self) -> CameraDesc:
+        """The Camera directive's perspective camera (pbrt's default without one) at the Film's size;
+        pbrt's fov is on the shorter image axis, ours vertical."""
         w, h = self.film
         if self.camera is None:
             ctm, fov, src, cpos = np.eye(4), 90.0, None, 0
@@ -1068,48 +1143,18 @@ class _Importer:
         handed = "left" if np.dot(right, np.cross(up, fwd)) > 0 else "right"
         vfov = fov if w >= h else math.degrees(2 * math.atan(math.tan(math.radians(fov) / 2) * h / w))
         fwd_n = fwd / np.linalg.norm(fwd)
-        camera = CameraDesc(origin=origin, target=origin + fwd_n, up=up / np.linalg.norm(up), fov=vfov,
-                            width=int(w), height=int(h), handedness=handed)
+        return CameraDesc(origin=origin, target=origin + fwd_n, up=up / np.linalg.norm(up), fov=vfov,
+                          width=int(w), height=int(h), handedness=handed)
 
-        def cat(parts, shape, dtype):
-            return np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(shape, dtype)
+    def import_warnings(self) -> list:
+        """The one UserWarning listing every note (with its first location), as the Scene's ``warnings``."""
+        lines = [f"  - {loc + ': ' if loc else ''}{msg}{f' ({c} times)' if c > 1 else ''}"
+                 for msg, (loc, c) in self.notes.items()]
+        return import_warnings(self.label, "pbrt", lines, stacklevel=5)
 
-        tri_emission = cat(self.temi, (0, 3), np.float32).astype(np.float32)
-        if not np.any(tri_emission.max(axis=1, initial=0.0) > 0):
-            raise SceneError("scene has no area light (AreaLightSource \"diffuse\" on a shape): nothing "
-                             "would be lit", file=self.label)
-        if not self.materials:
-            self.current_material(GState())
-        two = cat(self.two, (0,), bool)
-        if self.dropped[0]:
-            d, k, loc = self.dropped
-            self.notes[f"{d} degenerate (zero-area) triangle{'s' if d != 1 else ''} dropped, in {k} "
-                       f"shape{'s' if k != 1 else ''}"] = [loc, 1]
-        scene_warnings = []
-        if self.notes:
-            lines = [f"  - {loc + ': ' if loc else ''}{msg}{f' ({c} times)' if c > 1 else ''}"
-                     for msg, (loc, c) in self.notes.items()]
-            msg = (f"{self.label}: pbrt import: {len(self.notes)} unsupported or approximated "
-                   f"feature{'s' if len(self.notes) != 1 else ''}:\n" + "\n".join(lines))
-            warnings.warn(msg, UserWarning, stacklevel=4)
-            scene_warnings.append(msg)
-        return Scene(
-            positions=cat(self.pos, (0, 3, 3), np.float32),
-            normals=cat(self.nrm, (0, 3, 3), np.float32),
-            uvs=cat(self.uvs, (0, 3, 2), np.float32),
-            tri_material=cat(self.tmat, (0,), np.int32),
-            tri_emission=tri_emission,
-            spheres=np.asarray(self.spheres, np.float32).reshape(-1, 4),
-            sphere_material=np.asarray(self.sphere_mat, np.int32).reshape(-1),
-            materials=self.materials,
-            camera=camera,
-            max_segments=self.maxdepth + 1,
-            shapes=self.infos,
-            textures=self.textures,
-            tri_two_sided=two if two.any() else None,
-            source=str(self.main),
-            warnings=scene_warnings,
-        )
+
+if set(_Importer.DIRECTIVE_HANDLERS) != set(_DIRECTIVES):      # every parsed directive has a handler
+    raise AssertionError("pbrt: DIRECTIVE_HANDLERS and _DIRECTIVES name different directives")
 
 
 def _tokstr(t: Optional[Token]):
@@ -1138,32 +1183,29 @@ def _look_at(src, pos, eye, look, up) -> np.ndarray:
     return np.linalg.inv(w2c_inv)
 
 
-def _srgb_to_linear(x):
-    return np.where(x <= 0.04045, x / 12.92, np.power((x + 0.055) / 1.055, 2.4))
+def _bilinear_triangles(quads: np.ndarray, uv):
+    """Bilinear patches (vertex indices, pbrt's order p00 p10 p01 p11) -> two triangles each, and their
+    per-corner uvs (the patch's (u, v) when the mesh has none)."""
+    tri = np.concatenate([quads[:, [0, 1, 3]], quads[:, [0, 3, 2]]], axis=1).reshape(-1, 3)
+    if uv is not None:
+        return tri, uv[tri]
+    quv = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], float)
+    uvs = np.concatenate([np.broadcast_to(quv[[0, 1, 3]], (len(quads), 3, 2)),
+                          np.broadcast_to(quv[[0, 3, 2]], (len(quads), 3, 2))], axis=1).reshape(-1, 3, 2)
+    return tri, uvs
 
 
 def _read_texture(path: Path, encoding: str, src: Source, pos: int) -> np.ndarray:
-    """An image file as HxWx3 float32 linear, row 0 = top (pbrt and our v = 1)."""
-    import OpenImageIO as oiio
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise src.error(pos, f"cannot read texture image '{path}': {oiio.geterror()}", str(path))
-    spec = inp.spec()
-    data = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
-    fmt = str(spec.format)
-    inp.close()
-    if data is None:
-        raise src.error(pos, f"cannot read texture image '{path}': {oiio.geterror()}", str(path))
-    img = np.asarray(data, np.float32).reshape(spec.height, spec.width, spec.nchannels)
-    if spec.nchannels >= 3:
-        img = img[:, :, :3]
-    else:
-        img = np.repeat(img[:, :, :1], 3, axis=2)
-    is_float = fmt in ("float", "half", "double")
+    """An image file as HxWx3 float32 linear, row 0 = top (pbrt and our v = 1); integer pixels are
+    decoded by ``encoding`` (sRGB, linear or "gamma <g>")."""
+    try:
+        img, is_float = read_rgb(path)
+    except ImageReadError as e:
+        raise src.error(pos, f"cannot read texture image '{path}': {e}", str(path)) from None
     if not is_float:
         enc = encoding.strip()
         if enc.lower() == "srgb":
-            img = _srgb_to_linear(img.astype(np.float64))
+            img = srgb_to_linear(img)
         elif enc.lower().startswith("gamma"):
             try:
                 g = float(enc.split()[1])
