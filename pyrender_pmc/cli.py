@@ -79,35 +79,27 @@ def _check_writable(exr: Path, png: Path) -> None:
 
 def cmd_render(a) -> int:
     from .api import render
+    from .integrators.registry import integrator_class, methods
     from .options import validate, validate_exposure
     from .scene.loader import load_scene
-    spp = None if a.time is not None else a.spp
-    if getattr(a, "save_maps", False) and a.method != "pmc-er-e":
-        raise PyrenderPMCError("--save-maps is for --method pmc-er-e (the path tracer has no β or seed maps)")
-    if a.method == "pmc-er-e":
-        if a.spp is not None:
-            raise PyrenderPMCError("--spp is for --method pt; pmc-er-e's budget is --S/--T/--population (or --time)")
-        spp = None
-    elif spp is None and a.time is None:
-        spp = 64
+    integrator = integrator_class(a.method)
+    if getattr(a, "save_maps", False) and not integrator.has_maps:
+        with_maps = " or ".join(m for m in methods() if integrator_class(m).has_maps)
+        raise PyrenderPMCError(f"--save-maps is for --method {with_maps} (method '{a.method}' has no β or "
+                               "seed maps)")
     # the common options, checked before any work (the same function api.render uses)
     try:
-        validate(a.method, spp=spp, time=a.time, resolution=a.resolution, seed=a.seed,
+        validate(a.method, spp=a.spp, time=a.time, resolution=a.resolution, seed=a.seed,
                  max_segments=a.max_segments)
         validate_exposure(a.exposure)
     except PyrenderPMCError as e:
-        raise PyrenderPMCError(str(e).replace("spp ", "--spp ", 1) if str(e).startswith("spp ") else str(e)) from None
+        raise PyrenderPMCError(_as_flags(str(e))) from None
     exr, png = _outputs(a.output)
     _check_writable(exr, png)
-    scene_path = _scene_arg(a.scene)
-    scene = load_scene(scene_path)
-    extra = {}
-    if a.method == "pmc-er-e":
-        from .integrators.pmc.settings import cli_options
-        extra = cli_options(a)
-    res = render(scene, method=a.method, spp=spp, time=a.time,
+    scene = load_scene(_scene_arg(a.scene))
+    res = render(scene, method=a.method, spp=a.spp, time=a.time,
                  resolution=a.resolution, device=a.device, seed=a.seed, max_segments=a.max_segments,
-                 progress=not a.quiet, **extra)
+                 progress=not a.quiet, **integrator.cli_options(a))
     for f, kw in ((exr, {}), (png, {"exposure": a.exposure})):
         try:
             res.save(f, **kw)
@@ -119,29 +111,19 @@ def cmd_render(a) -> int:
         from .maps import save_maps
         for p in save_maps(st.get("maps", {}), exr.with_suffix("")):
             print(f"wrote {p}")
-    if a.method == "pt":
-        what = (f"{st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
-                f"{st['rays_per_second'] / 1e6:.2f} Mrays/s")
-    else:
-        what = pmc_summary(st)
     msg = (f"{'interrupted: ' if res.interrupted else ''}wrote {exr} and {png}: {st['resolution'][0]}x"
-           f"{st['resolution'][1]}, {what} on {st['device']}")
+           f"{st['resolution'][1]}, {integrator.summary(st)} on {st['device']}")
     print(msg)
     return 130 if res.interrupted else 0
 
 
-def pmc_summary(st) -> str:
-    """One line: every kind of mutation (each perturbation and the unmovable ones), the energy share of
-    unmovable paths, the iterations and the time."""
-    parts = []
-    for name, d in st.get("perturbations", {}).items():
-        if name == "not_perturbable":
-            parts.append(f"{d['tried']} not perturbable")
-        else:
-            parts.append(f"{d['tried']} {name} ({d['accepted'] / max(d['tried'], 1):.0%} accepted)")
-    return (f"{st['mutations_tried']} mutations = {' + '.join(parts)}; unmovable paths deposited "
-            f"{st.get('unmovable_energy_share', 0.0):.1%} of the energy; S = {st.get('S')}, "
-            f"{st['seconds']['render']:.1f} s")
+def _as_flags(message: str) -> str:
+    """An option error of options.validate in the CLI's words: "spp ..." -> "--spp ...", "time ..." ->
+    "--time ..."."""
+    for name in ("spp", "time"):
+        if message.startswith(name + " "):
+            return "--" + message
+    return message
 
 
 def cmd_devices(a) -> int:
@@ -180,6 +162,8 @@ def cmd_info(a) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .integrators.registry import integrator_class, methods
+    from .options import DEFAULT_SPP
     p = argparse.ArgumentParser(prog="pyrender-pmc", description="OpenCL physically based renderer (PMC-ER-E research)")
     p.add_argument("-v", "--verbose", action="store_true", help="log device choice and kernel builds")
     sub = p.add_subparsers(dest="command", required=True)
@@ -188,14 +172,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "(see 'pyrender-pmc scenes'); default: the bundled cornell-box")
     r.add_argument("-o", "--output", default="render", help="output name: writes NAME.exr (linear) and NAME.png (sRGB)")
     g = r.add_mutually_exclusive_group()
-    g.add_argument("--spp", type=int, default=None, help="samples per pixel for --method pt (default 64)")
+    g.add_argument("--spp", type=int, default=None,
+                   help=f"samples per pixel for --method pt (default {DEFAULT_SPP})")
     g.add_argument("--time", type=float, default=None, help="render for this many seconds instead")
     r.add_argument("--resolution", type=_resolution, default=None, help="WxH, overrides the scene's camera")
     r.add_argument("--device", default=None, help="OpenCL device: P:D, cpu, gpu or a name substring")
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--method", default="pt", choices=["pt", "pmc-er-e"])
-    from .integrators.pmc.settings import add_cli_options
-    add_cli_options(r.add_argument_group("pmc-er-e options (docs/pmc.md; generated from PMCSettings)"))
+    r.add_argument("--method", default="pt", choices=methods())
+    for m in methods():                  # each method's own options (Integrator.add_cli_options)
+        integrator_class(m).add_cli_options(r)
     r.add_argument("--max-segments", type=int, default=None, help="maximum path length in segments (default: scene's, 32)")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     r.add_argument("--save-maps", action="store_true",

@@ -16,9 +16,10 @@ from typing import Optional
 import numpy as np
 
 from .errors import PyrenderPMCError, SceneError
+from .integrators import registry
 
-METHODS = ("pt", "pmc-er-e")
-DEFAULT_SPP = 16
+METHODS = registry.methods()      # the built-in methods (the registry: pyrender_pmc/integrators/registry.py)
+DEFAULT_SPP = 16                  # the API's and the CLI's, for a method with an spp budget given neither
 MAX_RESOLUTION = 1 << 15          # per side
 SEED_LIMIT = 1 << 32              # Philox is keyed with a 32-bit seed (kernels/common/rng.h)
 MAX_SEGMENTS_LIMIT = 1024
@@ -67,18 +68,23 @@ def _positive_real(name, x, allow_zero=False):
 
 def validate(method="pt", spp=None, time=None, resolution=None, seed=0, max_segments=None, rr_start=None,
              batch_seconds=0.25) -> RenderOptions:
-    """The validated common options (spp defaults to 16 for 'pt' when neither spp nor time is given)."""
-    if method not in METHODS:
-        raise OptionError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
-    if spp is not None and method != "pt":
-        raise OptionError(f"spp is an option of method 'pt'; {method}'s budget is S/T/population (or time)")
+    """The validated common options. The method must be registered; spp= only for a method whose budgets
+    include spp (its integrator's ``budgets``), which defaults to DEFAULT_SPP when neither spp nor time is
+    given."""
+    if method not in registry.methods():
+        raise OptionError(f"unknown method {method!r}; available: {', '.join(registry.methods())}")
+    integrator = registry.integrator_class(method)
+    for name, value in (("spp", spp), ("time", time)):
+        if value is not None and name not in integrator.budgets:
+            raise OptionError(f"{name} is an option of {_methods_with(name)}; {method}'s budget is "
+                              f"{integrator.budget_help}")
     if spp is not None and time is not None:
         raise OptionError("give either spp or time, not both")
     if spp is not None:
         spp = _integer("spp", spp, lo=1, hi=(1 << 31) - 1)
     if time is not None:
         time = _positive_real("time", time)
-    if method == "pt" and spp is None and time is None:
+    if "spp" in integrator.budgets and spp is None and time is None:
         spp = DEFAULT_SPP
     if resolution is not None:
         if isinstance(resolution, (str, bytes)) or not hasattr(resolution, "__len__") or len(resolution) != 2:
@@ -95,6 +101,12 @@ def validate(method="pt", spp=None, time=None, resolution=None, seed=0, max_segm
         rr_start = _integer("rr_start", rr_start, 0)
     batch_seconds = _positive_real("batch_seconds", batch_seconds, allow_zero=True)  # 0: one spp per launch
     return RenderOptions(method, spp, time, resolution, seed, max_segments, rr_start, batch_seconds)
+
+
+def _methods_with(budget: str) -> str:
+    """"method 'pt'" or "method 'pt' and 'bdpt'": the registered methods with this budget option."""
+    names = [m for m in registry.methods() if budget in registry.integrator_class(m).budgets]
+    return "method " + " and ".join(f"'{m}'" for m in names)
 
 
 def validate_exposure(exposure) -> float:

@@ -1,12 +1,17 @@
-"""Driver of the path tracer (kernels/integrators/pt.cl): launches, film read-back, statistics."""
+"""The path tracer (kernels/integrators/pt.cl): :class:`PathTracer` drives its launches, film read-back and
+statistics; :class:`PathIntegrator` is ``method="pt"`` (pyrender_pmc/integrators/base.py)."""
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
 
-from ..errors import PyrenderPMCError
+from ..errors import PyrenderPMCError, RenderInterrupted
 from ..program import get_program
+from .base import Integrator, Progress
+
+log = logging.getLogger("pyrender_pmc")
 
 
 def check_window(window, width: int, height: int):
@@ -112,3 +117,89 @@ class PathTracer:
         shape = (*self.shape, 3)
         return (mean.reshape(shape).astype(np.float32), var.reshape(shape).astype(np.float32),
                 int(s[:, 3].sum()), int(rc.astype(np.uint64).sum()))
+
+
+class PathIntegrator(Integrator):
+    """``method="pt"``: a :class:`PathTracer` over the whole image, ``spp`` samples per pixel or as many as
+    the time budget allows, in launches sized to take about ``batch_seconds`` each (so that the progress
+    bar and Ctrl-C stay responsive); the image does not depend on the launch sizes."""
+
+    name = "pt"
+    budgets = ("spp", "time")
+    budget_help = "spp (or time)"
+
+    def __init__(self, tracer: PathTracer, spp=None, batch_seconds: float = 0.25):
+        self.tracer = tracer
+        self.spp = spp                      # the target; None: the time budget decides
+        self.batch_seconds = float(batch_seconds)
+        self.batch = 1                      # spp of the next launch
+        self.deadline = None
+        self._film = None
+
+    @classmethod
+    def create(cls, dscene, options, settings):
+        return cls(PathTracer(dscene, seed=options.seed), options.spp, options.batch_seconds)
+
+    def start(self, deadline):
+        if self.spp is None and deadline is None:
+            raise PyrenderPMCError("method 'pt' needs spp or a time budget")
+        self.deadline = deadline
+
+    def step(self) -> bool:
+        pt = self.tracer
+        if self.spp is not None:
+            remaining = int(self.spp) - pt.samples_per_pixel
+            if remaining <= 0:
+                return False
+            k = min(self.batch, remaining)
+        else:
+            if self.deadline - time.perf_counter() <= 0 and pt.samples_per_pixel > 0:
+                return False
+            k = self.batch
+        dt = pt.run(k)
+        self.batch = self._next_batch(dt / k)
+        return True
+
+    def _next_batch(self, per: float) -> int:
+        """spp of the next launch from this one's seconds per spp: about batch_seconds (at most 4x the
+        last), and with a time budget no more than the time left allows (at least 1)."""
+        batch = max(1, min(int(self.batch_seconds / max(per, 1e-9)), 4 * self.batch))
+        if self.spp is None:
+            left = self.deadline - time.perf_counter()
+            batch = max(1, min(batch, int(left / max(per, 1e-9)) if left > 0 else 1))
+        return batch
+
+    def interrupt(self):
+        if self.tracer.samples_per_pixel == 0:
+            raise RenderInterrupted("interrupted before the first sample: no image") from None
+        log.warning("interrupted: keeping %d spp", self.tracer.samples_per_pixel)
+
+    def close(self):
+        self._film = self.tracer.read()
+        if self._film[2]:
+            log.warning("%d samples were not finite (NaN/inf) and were dropped as zero", self._film[2])
+
+    def image(self):
+        return self._film[0]
+
+    def variance(self):
+        return self._film[1]
+
+    def stats(self) -> dict:
+        pt = self.tracer
+        _, _, nonfinite, rays = self._film
+        samples = pt.samples_per_pixel * pt.n_pixels
+        return {"spp": pt.samples_per_pixel, "samples": samples, "rays": rays, "nonfinite_samples": nonfinite,
+                "seconds": {"kernels": pt.seconds},
+                "samples_per_second": samples / max(pt.seconds, 1e-12),
+                "rays_per_second": rays / max(pt.seconds, 1e-12)}
+
+    def progress(self) -> Progress:
+        spp = self.tracer.samples_per_pixel
+        return Progress(done=spp, total=self.spp, unit="spp", work=spp * self.tracer.n_pixels,
+                        work_unit="samples", text=f"{spp} spp")
+
+    @classmethod
+    def summary(cls, st) -> str:
+        return (f"{st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
+                f"{st['rays_per_second'] / 1e6:.2f} Mrays/s")

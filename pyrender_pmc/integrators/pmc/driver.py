@@ -374,79 +374,13 @@ class PMCERE:
     # -- the loop -------------------------------------------------------------------------------------
     def run(self, progress=None, deadline=None, drain=True):
         """Render: iterations until S (default 1 without a deadline) or until the deadline would be
-        passed, each iteration's pool used up (or cut at T steps, its unreached seeds paid), then drain.
-        Returns True when interrupted by Ctrl-C (the image is still unbiased: docs/pmc.md)."""
-        st = self.settings
-        t_start = time.perf_counter()
-        if self.e_d is None:
-            self.estimate_mean_energy()
-        if st.adapt_alpha == "pilot" and "pilot_alpha" not in self.stats:
-            self.run_pilot()
-        S = st.S if st.S is not None else (None if deadline is not None else 1)
-        interrupted = False
-        iter_start = time.perf_counter()
-        iter_times, step_times = [], []
-        try:
-            self.start_iteration()
-            t = 0
-            while True:
-                if st.T is not None and t >= st.T:
-                    self.flush_unreached()
-                if deadline is not None and self.cursor < self.order.size:
-                    step = np.median(step_times) if step_times else 0.0
-                    if time.perf_counter() + (1.0 / st.eliminate + 2) * step >= deadline:
-                        # the budget ends inside this iteration: its unreached seeds are paid (exact, like
-                        # a T cap: which seeds those are does not depend on their values), then drain
-                        self.flush_unreached()
-                        self.stats["deadline_flush"] = True
-                if self.iteration_exhausted():
-                    now = time.perf_counter()
-                    iter_times.append(now - iter_start)
-                    more = S is None or self.iterations < S
-                    if more and deadline is not None:
-                        step = np.median(step_times) if step_times else 0.0
-                        drain_est = (1.0 / st.eliminate + 2) * step
-                        # start another iteration only if a whole one is expected to fit: a cut iteration
-                        # is mostly paid by the flush (path-tracing noise at n_uniform spp) and, weighted
-                        # like the others, made the average worse (box, 30 s: Err 3-4.5 with S = 2 cut vs
-                        # 1.7 with S = 1 complete)
-                        more = now + float(np.mean(iter_times)) + drain_est < deadline
-                    if not more:
-                        break
-                    self.start_iteration()
-                    iter_start = time.perf_counter()
-                    t = 0
-                t0 = time.perf_counter()
-                self.step()
-                step_times.append(time.perf_counter() - t0)
-                self.stats["iteration_steps"][-1] += 1
-                t += 1
-                if progress is not None:
-                    progress(self.iterations - 1, t, S, time.perf_counter() - t_start)
-        except KeyboardInterrupt:
-            interrupted = True
-            self.population.sync()
-            self.flush_unreached()
-        if drain:
-            try:
-                self.drain()
-            except KeyboardInterrupt:
-                interrupted = True
-                self.exact = False
-                log.warning("second interrupt during the drain: the running chains' remaining deposits are "
-                            "missing (the image is biased low; result.stats['exact'] = False)")
-        self.population.sync()
-        self.stats["S"] = self.iterations
-        self.stats["T"] = st.T
-        # S chosen by the clock (time= without S, more than one iteration): whether another iteration
-        # starts depends on how long the earlier ones took, i.e. on their seeds' energies, so the average
-        # over S is consistent, not exact (docs/pmc.md); each iteration and the end of render stay exact
-        by_time = deadline is not None and st.S is None and self.iterations > 1
-        self.stats["iterations_chosen_by_time"] = by_time
-        self.stats["exact"] = self.exact and st.adapt_alpha != "online" and not by_time
-        self.stats["unbiased_end"] = self.exact
-        self.finish_stats()
-        return interrupted
+        passed, each iteration's pool used up (or cut at T steps, its unreached seeds paid), then drain
+        (the policy: schedule.PMCSchedule; the loop and Ctrl-C: pyrender_pmc/integrators/loop.py).
+        ``progress(s, t, S, elapsed)`` is called after every inner step. Returns True when interrupted by
+        Ctrl-C (the image is still unbiased: docs/pmc.md)."""
+        from ..loop import run
+        from .schedule import PMCSchedule
+        return run(PMCSchedule(self, drain=drain, progress=progress), deadline)
 
     def run_seeds_only(self, S=None):
         """Draw and trace S iterations of seeds (default settings.S, else 1) and pay every seed its energy at

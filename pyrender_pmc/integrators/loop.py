@@ -1,0 +1,79 @@
+"""The one render loop: every method's time budget, progress bar and Ctrl-C (issue 17).
+
+:func:`run` drives an integrator's :class:`~pyrender_pmc.integrators.base.Steps` hooks. The integrator
+decides whether another unit of work fits its budget (it is handed the deadline); the loop owns the clock
+the deadline is set by, the bar and what a Ctrl-C does:
+
+- a first Ctrl-C during a step (or the bar's update) stops the stepping and keeps what was rendered
+  (``interrupt``), then the integrator finishes (PMC-ER: unreached seeds paid, started chains
+  drained: the image stays unbiased);
+- a second Ctrl-C during ``finish`` cuts it short (``finish_interrupted``: PMC-ER's stats["exact"] = False).
+
+A Ctrl-C during ``start`` (nothing rendered yet) is not caught.
+"""
+from __future__ import annotations
+
+import time
+from typing import Optional
+
+from .base import Steps
+
+
+def run(integrator: Steps, deadline: Optional[float] = None, progress: bool = False) -> bool:
+    """Render with ``integrator`` until it has no more work or ``deadline`` (a ``time.perf_counter()``
+    value; None: no time budget) leaves no room for more; ``progress``: show a tqdm bar (the integrator
+    must then be an :class:`~pyrender_pmc.integrators.base.Integrator`). Returns True when a Ctrl-C
+    interrupted the render."""
+    bar = ProgressBar(integrator, deadline) if progress else None
+    interrupted = False
+    try:
+        integrator.start(deadline)
+        try:
+            while integrator.step():
+                if bar is not None:
+                    bar.update()
+        except KeyboardInterrupt:
+            interrupted = True
+            integrator.interrupt()
+        try:
+            integrator.finish()
+        except KeyboardInterrupt:
+            interrupted = True
+            integrator.finish_interrupted()
+    finally:
+        if bar is not None:
+            bar.close()
+    integrator.close()
+    return interrupted
+
+
+class ProgressBar:
+    """A tqdm bar over the time budget (seconds) or, without one, over the integrator's units (spp,
+    steps), with the work rate (e.g. "1.23 Msamples/s") and the integrator's state line."""
+
+    def __init__(self, integrator, deadline: Optional[float]):
+        from tqdm import tqdm
+        self.integrator = integrator
+        self.t_start = time.perf_counter()
+        self.timed = deadline is not None
+        if self.timed:
+            self.bar = tqdm(total=round(deadline - self.t_start, 1), unit="s", desc=integrator.name,
+                            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}{postfix}]")
+        else:
+            p = integrator.progress()
+            self.bar = tqdm(total=p.total, unit=p.unit, desc=integrator.name)
+
+    def update(self):
+        p = self.integrator.progress()
+        elapsed = time.perf_counter() - self.t_start
+        rate = p.work / max(elapsed, 1e-9)
+        self.bar.set_postfix_str(f"{rate / 1e6:.2f} M{p.work_unit}/s" + (f", {p.text}" if p.text else ""),
+                                 refresh=False)
+        if self.timed:
+            self.bar.n = min(round(elapsed, 1), self.bar.total)
+            self.bar.refresh()
+        else:
+            self.bar.update(p.done - self.bar.n)
+
+    def close(self):
+        self.bar.close()
