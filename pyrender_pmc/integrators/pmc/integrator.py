@@ -48,8 +48,8 @@ class PMCIntegrator(PMCSchedule, Integrator):
 
     def progress(self) -> Progress:
         pmc = self.pmc
-        s = max(pmc.iterations - 1, 0)
-        text = f"s={s + 1}{'/' + str(self.S) if self.S else ''} t={self.t}, alpha={np.round(pmc.alpha, 2).tolist()}"
+        text = (f"s={pmc.iterations}{'/' + str(self.S) if self.S else ''} t={self.t}, "
+                f"alpha={np.round(pmc.alpha, 2).tolist()}")
         return Progress(done=pmc.stats["steps"], total=None, unit="step", work=pmc.stats["mutations_tried"],
                         work_unit="mut", text=text)
 
