@@ -172,8 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(see 'pyrender-pmc scenes'); default: the bundled cornell-box")
     r.add_argument("-o", "--output", default="render", help="output name: writes NAME.exr (linear) and NAME.png (sRGB)")
     g = r.add_mutually_exclusive_group()
+    with_spp = " or ".join(m for m in methods() if "spp" in integrator_class(m).budgets)
     g.add_argument("--spp", type=int, default=None,
-                   help=f"samples per pixel for --method pt (default {DEFAULT_SPP})")
+                   help=f"samples per pixel for --method {with_spp} (default {DEFAULT_SPP})")
     g.add_argument("--time", type=float, default=None, help="render for this many seconds instead")
     r.add_argument("--resolution", type=_resolution, default=None, help="WxH, overrides the scene's camera")
     r.add_argument("--device", default=None, help="OpenCL device: P:D, cpu, gpu or a name substring")

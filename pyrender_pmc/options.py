@@ -1,7 +1,8 @@
 """The common render options, validated in one place (issue 11) for :func:`pyrender_pmc.render` (every
 method) and the ``pyrender-pmc render`` command: a bad value is refused with an error naming the option,
-never coerced or rendered as a black, NaN or endless image. The PMC-specific options (population, S, T,
-radii, ...) are validated by the PMC settings (pyrender_pmc/integrators/pmc).
+never coerced or rendered as a black, NaN or endless image. Which budget options (spp, time) apply to a
+method is its integrator's declaration (``Integrator.budgets``, pyrender_pmc/integrators/registry.py); each
+method's own options are validated by its integrator (``Integrator.settings``; pmc-er-e: PMCSettings).
 
 :func:`validate_scene` checks what a scene hands to the float32 kernels: every value representable in
 float32, emitted radiance small enough for the film's second moment, no coincident emitters.

@@ -16,6 +16,7 @@ from __future__ import annotations
 import time
 from typing import Optional
 
+from ..errors import PyrenderPMCError
 from .base import Steps
 
 
@@ -77,3 +78,38 @@ class ProgressBar:
 
     def close(self):
         self.bar.close()
+
+
+class LaunchSizes:
+    """The launches of a samples-per-pixel integrator (pt; any method with an spp budget): ``spp`` samples
+    per pixel, or as many as the deadline allows, in launches sized to take about ``batch_seconds`` each
+    (at most 4x the last; 0: one spp per launch) and, with a deadline, no more than the time left allows.
+    Launch sizes never change the image (the random stream is keyed by sample index)."""
+
+    def __init__(self, method: str, spp: Optional[int], batch_seconds: float):
+        self.method, self.spp, self.batch_seconds = method, spp, float(batch_seconds)
+        self.batch = 1                # spp of the next launch
+        self.deadline = None
+
+    def start(self, deadline: Optional[float]):
+        if self.spp is None and deadline is None:
+            raise PyrenderPMCError(f"method '{self.method}' needs spp or a time budget")
+        self.deadline = deadline
+
+    def next(self, done: int) -> int:
+        """spp of the next launch after ``done`` spp; 0: the budget is spent (with a deadline, after at least
+        one spp)."""
+        if self.spp is not None:
+            return min(self.batch, int(self.spp) - done) if done < self.spp else 0
+        if self.deadline - time.perf_counter() <= 0 and done > 0:
+            return 0
+        return self.batch
+
+    def launched(self, spp: int, seconds: float):
+        """A launch of ``spp`` took ``seconds``: size the next one."""
+        per = seconds / spp
+        batch = max(1, min(int(self.batch_seconds / max(per, 1e-9)), 4 * self.batch))
+        if self.spp is None:
+            left = self.deadline - time.perf_counter()
+            batch = max(1, min(batch, int(left / max(per, 1e-9)) if left > 0 else 1))
+        self.batch = batch

@@ -10,6 +10,7 @@ import numpy as np
 from ..errors import PyrenderPMCError, RenderInterrupted
 from ..program import get_program
 from .base import Integrator, Progress
+from .loop import LaunchSizes
 
 log = logging.getLogger("pyrender_pmc")
 
@@ -121,8 +122,8 @@ class PathTracer:
 
 class PathIntegrator(Integrator):
     """``method="pt"``: a :class:`PathTracer` over the whole image, ``spp`` samples per pixel or as many as
-    the time budget allows, in launches sized to take about ``batch_seconds`` each (so that the progress
-    bar and Ctrl-C stay responsive); the image does not depend on the launch sizes."""
+    the time budget allows, in launches of about ``batch_seconds`` (:class:`~.loop.LaunchSizes`: the
+    progress bar and Ctrl-C stay responsive); the image does not depend on the launch sizes."""
 
     name = "pt"
     budgets = ("spp", "time")
@@ -131,9 +132,7 @@ class PathIntegrator(Integrator):
     def __init__(self, tracer: PathTracer, spp=None, batch_seconds: float = 0.25):
         self.tracer = tracer
         self.spp = spp                      # the target; None: the time budget decides
-        self.batch_seconds = float(batch_seconds)
-        self.batch = 1                      # spp of the next launch
-        self.deadline = None
+        self.launches = LaunchSizes(self.name, spp, batch_seconds)
         self._film = None
 
     @classmethod
@@ -141,33 +140,14 @@ class PathIntegrator(Integrator):
         return cls(PathTracer(dscene, seed=options.seed), options.spp, options.batch_seconds)
 
     def start(self, deadline):
-        if self.spp is None and deadline is None:
-            raise PyrenderPMCError("method 'pt' needs spp or a time budget")
-        self.deadline = deadline
+        self.launches.start(deadline)
 
     def step(self) -> bool:
-        pt = self.tracer
-        if self.spp is not None:
-            remaining = int(self.spp) - pt.samples_per_pixel
-            if remaining <= 0:
-                return False
-            k = min(self.batch, remaining)
-        else:
-            if self.deadline - time.perf_counter() <= 0 and pt.samples_per_pixel > 0:
-                return False
-            k = self.batch
-        dt = pt.run(k)
-        self.batch = self._next_batch(dt / k)
+        k = self.launches.next(self.tracer.samples_per_pixel)
+        if k == 0:
+            return False
+        self.launches.launched(k, self.tracer.run(k))
         return True
-
-    def _next_batch(self, per: float) -> int:
-        """spp of the next launch from this one's seconds per spp: about batch_seconds (at most 4x the
-        last), and with a time budget no more than the time left allows (at least 1)."""
-        batch = max(1, min(int(self.batch_seconds / max(per, 1e-9)), 4 * self.batch))
-        if self.spp is None:
-            left = self.deadline - time.perf_counter()
-            batch = max(1, min(batch, int(left / max(per, 1e-9)) if left > 0 else 1))
-        return batch
 
     def interrupt(self):
         if self.tracer.samples_per_pixel == 0:
