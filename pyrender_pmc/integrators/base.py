@@ -4,12 +4,12 @@ A method is one :class:`Integrator` subclass, registered by name in :mod:`pyrend
 :func:`pyrender_pmc.integrators.loop.run` drives it — the time budget, the progress bar and Ctrl-C are the
 loop's, never the method's — through the :class:`Steps` hooks, in this order::
 
-    start(deadline)          once: set-up work a Ctrl-C aborts (nothing rendered yet)
+    start(deadline)          once: set-up work (PMC-ER: the pre-pass); a Ctrl-C here is not caught
     step() ...               until it returns False; each call does one bounded unit of work
-    interrupt()              only on Ctrl-C during start/step... (the loop stops stepping): keep what was rendered
+    interrupt()              only on a Ctrl-C during a step (the loop steps no more): keep what was rendered
     finish()                 the work that must follow the last step (PMC-ER: the drain)
-    finish_interrupted()     only on Ctrl-C during finish(): record that the result is incomplete
-    close()                  always last: read results back, final statistics
+    finish_interrupted()     only on a Ctrl-C during finish(): record that the result is incomplete
+    close()                  last (not after an uncaught Ctrl-C): read results back, final statistics
 
 :func:`pyrender_pmc.render` builds the integrator with :meth:`Integrator.create` from the DeviceScene, the
 validated common options (:class:`pyrender_pmc.options.RenderOptions`) and the method's own settings
@@ -42,7 +42,7 @@ class Steps:
         raise NotImplementedError
 
     def interrupt(self) -> None:
-        """Ctrl-C during start/step: the loop steps no more; keep what was rendered. May raise
+        """Ctrl-C during a step: the loop steps no more; keep what was rendered. May raise
         :class:`~pyrender_pmc.errors.RenderInterrupted` when there is nothing to keep."""
 
     def finish(self) -> None:
@@ -52,7 +52,7 @@ class Steps:
         """A (second) Ctrl-C during :meth:`finish`: the result lacks what finish did not do; say so."""
 
     def close(self) -> None:
-        """Always called last, interrupted or not: read the result back, complete the statistics."""
+        """Called last, interrupted or not: read the result back, complete the statistics."""
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,10 @@
 """The one render loop: every method's time budget, progress bar and Ctrl-C (issue 17).
 
-:func:`run` drives an integrator's :class:`~pyrender_pmc.integrators.base.Steps` hooks. The integrator
-decides whether another unit of work fits its budget (it is handed the deadline); the loop owns the clock
-the deadline is set by, the bar and what a Ctrl-C does:
+:func:`run` drives an integrator's :class:`~pyrender_pmc.integrators.base.Steps` hooks up to a deadline
+(pyrender_pmc.render sets it from ``time=`` just before the loop, so set-up such as PMC-ER's pre-pass
+counts against the budget). The integrator decides whether another unit of work fits (it is handed the
+deadline; :class:`LaunchSizes` for a samples-per-pixel method); the loop owns the bar and what a Ctrl-C
+does:
 
 - a first Ctrl-C during a step (or the bar's update) stops the stepping and keeps what was rendered
   (``interrupt``), then the integrator finishes (PMC-ER: unreached seeds paid, started chains
