@@ -1,12 +1,18 @@
-"""Driver of the path tracer (kernels/integrators/pt.cl): launches, film read-back, statistics."""
+"""The path tracer (kernels/integrators/pt.cl): :class:`PathTracer` drives its launches, film read-back and
+statistics; :class:`PathIntegrator` is ``method="pt"`` (pyrender_pmc/integrators/base.py)."""
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
 
-from ..errors import PyrenderPMCError
+from ..errors import PyrenderPMCError, RenderInterrupted
 from ..program import get_program
+from .base import Integrator, Progress
+from .loop import LaunchSizes
+
+log = logging.getLogger("pyrender_pmc")
 
 
 def check_window(window, width: int, height: int):
@@ -112,3 +118,68 @@ class PathTracer:
         shape = (*self.shape, 3)
         return (mean.reshape(shape).astype(np.float32), var.reshape(shape).astype(np.float32),
                 int(s[:, 3].sum()), int(rc.astype(np.uint64).sum()))
+
+
+class PathIntegrator(Integrator):
+    """``method="pt"``: a :class:`PathTracer` over the whole image, ``spp`` samples per pixel or as many as
+    the time budget allows, in launches of about ``batch_seconds`` (:class:`~.loop.LaunchSizes`: the
+    progress bar and Ctrl-C stay responsive); the image does not depend on the launch sizes."""
+
+    name = "pt"
+    budgets = ("spp", "time")
+    budget_help = "spp (or time)"
+
+    def __init__(self, tracer: PathTracer, spp=None, batch_seconds: float = 0.25):
+        self.tracer = tracer
+        self.spp = spp                      # the target; None: the time budget decides
+        self.launches = LaunchSizes(self.name, spp, batch_seconds)
+        self._film = None
+
+    @classmethod
+    def create(cls, dscene, options, settings):
+        return cls(PathTracer(dscene, seed=options.seed), options.spp, options.batch_seconds)
+
+    def start(self, deadline):
+        self.launches.start(deadline)
+
+    def step(self) -> bool:
+        k = self.launches.next(self.tracer.samples_per_pixel)
+        if k == 0:
+            return False
+        self.launches.launched(k, self.tracer.run(k))
+        return True
+
+    def interrupt(self):
+        if self.tracer.samples_per_pixel == 0:
+            raise RenderInterrupted("interrupted before the first sample: no image") from None
+        log.warning("interrupted: keeping %d spp", self.tracer.samples_per_pixel)
+
+    def close(self):
+        self._film = self.tracer.read()
+        if self._film[2]:
+            log.warning("%d samples were not finite (NaN/inf) and were dropped as zero", self._film[2])
+
+    def image(self):
+        return self._film[0]
+
+    def variance(self):
+        return self._film[1]
+
+    def stats(self) -> dict:
+        pt = self.tracer
+        _, _, nonfinite, rays = self._film
+        samples = pt.samples_per_pixel * pt.n_pixels
+        return {"spp": pt.samples_per_pixel, "samples": samples, "rays": rays, "nonfinite_samples": nonfinite,
+                "seconds": {"kernels": pt.seconds},
+                "samples_per_second": samples / max(pt.seconds, 1e-12),
+                "rays_per_second": rays / max(pt.seconds, 1e-12)}
+
+    def progress(self) -> Progress:
+        spp = self.tracer.samples_per_pixel
+        return Progress(done=spp, total=self.spp, unit="spp", work=spp * self.tracer.n_pixels,
+                        work_unit="samples", text=f"{spp} spp")
+
+    @classmethod
+    def summary(cls, st) -> str:
+        return (f"{st['spp']} spp, {st['samples_per_second'] / 1e6:.2f} Msamples/s, "
+                f"{st['rays_per_second'] / 1e6:.2f} Mrays/s")
