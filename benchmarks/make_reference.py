@@ -9,7 +9,7 @@ benchmarks and tests never (re)generate references.
 Writes ``benchmarks/references/NAME.npz`` (float64 running sum / sum of squares per pixel and channel,
 and spp: the resumable state), ``NAME.json`` (scene, scene sha256, resolution, every run's seed, spp,
 seconds, device, date, command, commit; the noise figures below), and ``NAME.exr`` / ``NAME_var.exr``
-(mean, variance of the mean) for viewing. Load with ``pyrender_pmc.metrics.load_reference``.
+(mean, variance of the mean) for viewing. Load with ``pyrender_pmc.reference.load_reference``.
 
 Stopping (whichever comes first; targets are checked after every chunk once ``--min-spp`` is reached):
 
@@ -21,10 +21,12 @@ Stopping (whichever comes first; targets are checked after every chunk once ``--
   tracer's caustics) until they are sampled often: judge a caustic scene's reference with
   ``metrics.reference_noise_ok`` against the error you measure, in the caustic crop too.
 
-``--window x0,y0,x1,y1`` / ``--caustic-crop`` render that pixel window alone (a crop reference, e.g. the
-caustic to 0.1 % while the whole image stays at 1 %): its record holds the window; give it seeds the
-whole-image reference of the same scene has not used (``--seed``), then pool the two with
-``metrics.pool_references`` (the tests do: tests/test_agreement_cv.py).
+``--window x0,y0,x1,y1`` / ``--caustic-crop`` render that pixel window alone (a window reference, e.g. the
+caustic to 0.1 % while the whole image stays at 1 %): its record holds the window (and the whole image's
+resolution), its NAME must say so (contain "crop" or "window": a listing of the folder cannot be misread);
+give it seeds the whole-image reference of the same scene has not used (``--seed``), then pool the two with
+``reference.pool_references`` (the tests do: tests/test_agreement_cv.py). Whole-image lookups never take
+a window reference (reference.load_whole_image_reference, reference.stored_references).
 
 ``--resume`` adds a run with a new seed (default: one more than the largest used) to an existing
 reference; without it an existing NAME is an error. The scene file, resolution and path-length settings
@@ -48,6 +50,8 @@ sys.path.insert(0, str(REPO))
 import pyrender_pmc as pp  # noqa: E402
 from pyrender_pmc import reference as R  # noqa: E402
 from pyrender_pmc.errors import PyrenderPMCError  # noqa: E402
+
+WINDOW_NAME_WORDS = ("crop", "window")     # a window reference's name contains one of these
 
 
 def _commit():
@@ -76,7 +80,7 @@ def parse_args(argv=None):
     ap.add_argument("--resolution", default=None, help="WxH (default: the scene's)")
     win = ap.add_mutually_exclusive_group()
     win.add_argument("--window", default=None, help="x0,y0,x1,y1: render this pixel window alone (a crop "
-                     "reference; pool it with the whole image's by metrics.pool_references)")
+                     "reference; pool it with the whole image's by reference.pool_references)")
     win.add_argument("--caustic-crop", action="store_true", help="the window is the scene's "
                      "benchmark.caustic_crop at this resolution")
     ap.add_argument("--spp", type=int, default=None)
@@ -119,6 +123,9 @@ def main(argv=None):
             meta["window"] = list(check_window([int(v) for v in a.window.split(",")], ds.width, ds.height))
         except ValueError:
             raise SystemExit(f"--window {a.window!r}: expected four integers x0,y0,x1,y1")
+    if meta.get("window") is not None and not any(w in a.name for w in WINDOW_NAME_WORDS):
+        raise SystemExit(f"--name {a.name!r}: a window reference's name must say it is one (contain "
+                         f"{' or '.join(map(repr, WINDOW_NAME_WORDS))}, e.g. {a.name}_caustic_crop)")
     if stem.with_suffix(".npz").exists():
         if not a.resume:
             raise SystemExit(f"{stem.with_suffix('.npz')} exists: pass --resume to continue it (a new seed), "

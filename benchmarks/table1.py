@@ -84,6 +84,7 @@ sys.path.insert(0, str(REPO))
 
 import pyrender_pmc as pp  # noqa: E402
 from pyrender_pmc import metrics  # noqa: E402
+from pyrender_pmc import reference as R  # noqa: E402
 from pyrender_pmc.errors import PyrenderPMCError  # noqa: E402
 from pyrender_pmc.integrators.pmc.presets import PRESETS  # noqa: E402
 
@@ -328,48 +329,33 @@ def rerun(record: dict, device=None, repo=REPO):
 
 # ---------------------------------------------------------------------------------------- references
 
-def _reference_candidates(scene_file: str):
-    """(path stem, resolution (w, h), spp) of the stored references of a scene file."""
-    out = []
-    d = REPO / "benchmarks" / "references"
-    for js in sorted(d.glob("*.json")):
-        try:
-            meta = json.loads(js.read_text())
-        except (OSError, json.JSONDecodeError):
-            continue
-        if Path(str(meta.get("scene", ""))).name != Path(scene_file).name or "resolution" not in meta:
-            continue
-        if not js.with_suffix(".npz").exists() and not js.with_suffix(".exr").exists():
-            continue
-        out.append((js.with_suffix(""), tuple(meta["resolution"]), int(meta.get("spp", 0))))
-    if Path(scene_file).name == "cornell-box.json":
-        js = REPO / "tests" / "references" / "cbox_pt_256.json"
-        if js.exists():
-            meta = json.loads(js.read_text())
-            out.append((js.with_suffix(""), tuple(meta["resolution"]), int(meta["spp"])))
-    return out
+REFERENCE_FOLDERS = (REPO / "benchmarks" / "references", REPO / "tests" / "references")
 
 
-def find_reference(scene_file: str, resolution):
-    """The best stored reference at ``resolution`` (w, h): (mean, variance, description dict) or None."""
+def find_reference(scene_file: str, resolution, folders=REFERENCE_FOLDERS):
+    """The best stored **whole-image** reference of ``scene_file`` at ``resolution`` (w, h) or an integer
+    multiple of it (box-filtered down): (mean, variance, description dict), or None. Window references
+    (record field 'window': a crop of the image, with the whole image's resolution in its record) are
+    never candidates (reference.stored_references(whole_image=True)) and would be refused by the loader."""
     w, h = resolution
     best = None
-    for stem, (rw, rh), spp in _reference_candidates(scene_file):
+    for cand in (c for d in folders for c in R.stored_references(d, scene_file, whole_image=True)):
+        rw, rh = cand.resolution
         if rw % w or rh % h or rw // w != rh // h:
             continue
         k = rw // w
-        per_pixel = spp * k * k
-        if best is None or per_pixel > best[3]:
-            best = (stem, k, spp, per_pixel)
+        per_pixel = cand.spp * k * k
+        if best is None or per_pixel > best[2]:
+            best = (cand, k, per_pixel)
     if best is None:
         return None
-    stem, k, spp, per_pixel = best
-    ref = metrics.load_reference(stem)
+    cand, k, per_pixel = best
+    ref = R.load_whole_image_reference(cand.stem)
     mean, var = ref.image, ref.variance
     if k > 1:
         mean, var = metrics.box_filter(mean, k), metrics.box_filter(var, k) / (k * k)
     desc = dict(kind="stored", path=str(Path(ref.path).resolve().relative_to(REPO)) if str(ref.path).startswith(
-        str(REPO)) else str(ref.path), stored_resolution=[int(w * k), int(h * k)], box_filter=k, spp=spp,
+        str(REPO)) else str(ref.path), stored_resolution=[int(w * k), int(h * k)], box_filter=k, spp=cand.spp,
         samples_per_benchmark_pixel=per_pixel)
     return mean, var, desc
 

@@ -1,4 +1,4 @@
-"""Resumable path-traced references (benchmarks/make_reference.py; loaded by metrics.load_reference).
+"""Path-traced references: the resumable state (benchmarks/make_reference.py), loading, listing and pooling.
 
 A reference is stored as ``NAME.npz`` — per pixel and channel the float64 running **sum** and **sum of
 squares** of the per-sample radiance estimates, and the sample count ``spp`` — plus ``NAME.json`` (the
@@ -15,7 +15,19 @@ float32 rounding of the device film within one chunk.
 A reference may cover a pixel window alone (``meta["window"] = [x0, y0, x1, y1]``, make_reference.py
 ``--window``/``--caustic-crop``): the caustic crop rendered to a far smaller error than the whole image
 can afford. Its samples are those a whole-image run of the same seed has there (PathTracer's window), so
-it must use seeds the whole-image reference has not used; ``metrics.pool_references`` pools the two.
+it must use seeds the whole-image reference has not used; :func:`pool_references` pools the two.
+
+**A window reference is never a whole-image one.** Its record's ``resolution`` is the *whole image's*
+(the window is a crop of it) and it usually holds far more spp, so a lookup by scene, resolution and spp
+alone would pick it (issue 17: table1.py did, and compared a 32x24 image with a 9x7 reference). Hence:
+every loaded :class:`Reference` / :class:`ReferenceState` states its ``window`` (None: the whole image),
+a loaded pair whose arrays are not the size its record says (the window's, or the resolution's) is an
+error, :func:`load_whole_image_reference` refuses a window reference (and :func:`load_window_reference`
+a whole one), :func:`stored_references` lists the references of a folder from their records and
+filters by ``whole_image``, and make_reference.py requires a window reference's name to say so.
+
+Loading (``load_reference``) reads both formats: ``NAME.npz`` + ``NAME.json`` of make_reference.py, and
+the EXR pair ``NAME.exr`` + ``NAME_var.exr`` + ``NAME.json`` of tests/make_reference.py.
 """
 from __future__ import annotations
 
@@ -29,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import PyrenderPMCError
+from .perception import luminance, luminance_variance_bound
 
 FORMAT = "pyrender_pmc reference v1"
 # what two runs must share to be merged ("window": both of the whole image, or of the same crop)
@@ -54,6 +67,11 @@ class ReferenceState:
 
     def seeds(self):
         return [r["seed"] for r in self.meta.get("runs", [])]
+
+    @property
+    def window(self):
+        """(x0, y0, x1, y1) of a window reference (its arrays are that window), None for a whole image."""
+        return _window(self.meta)
 
 
 def new_state(width: int, height: int, meta: dict) -> ReferenceState:
@@ -95,19 +113,13 @@ def summary(st: ReferenceState) -> dict:
             "image_mean_rel_std_error": image_mean_rse(st), "pixel_median_rel_std_error": pixel_median_rse(st)}
 
 
-def _lum(a):
-    from .metrics import LUMINANCE_WEIGHTS
-    return a @ np.asarray(LUMINANCE_WEIGHTS)
-
-
 def image_mean_rse(st: ReferenceState) -> float:
     """Relative standard error of the whole image's mean luminance: sqrt(Σ_pixels Var(Y_p)) / Σ_p Y_p
-    (pixels are independent; Var(Y) by the Cauchy–Schwarz bound of metrics.luminance_variance_bound).
+    (pixels are independent; Var(Y) by the Cauchy–Schwarz bound of perception.luminance_variance_bound).
     inf before two samples."""
-    from .metrics import luminance_variance_bound
     if st.spp < 2:
         return float("inf")
-    tot = float(_lum(st.mean()).sum())
+    tot = float(luminance(st.mean()).sum())
     return float(np.sqrt(luminance_variance_bound(st.variance()).sum()) / tot) if tot > 0 else float("inf")
 
 
@@ -115,10 +127,9 @@ def pixel_median_rse(st: ReferenceState) -> float:
     """Median over pixels with Y > 0 of the per-pixel relative standard error sqrt(Var(Y_p)) / Y_p.
     inf before two samples. (Caveat: for rare high-value paths — caustics seen by a path tracer — the
     sample variance underestimates the true variance until those paths have been found often.)"""
-    from .metrics import luminance_variance_bound
     if st.spp < 2:
         return float("inf")
-    Y = _lum(st.mean())
+    Y = luminance(st.mean())
     ok = Y > 0
     if not ok.any():
         return float("inf")
@@ -154,6 +165,7 @@ def read_state(stem) -> ReferenceState:
                                "(the pair is out of step)")
     if s.shape != s2.shape or s.ndim != 3 or s.shape[2] != 3:
         raise PyrenderPMCError(f"{npz}: arrays 'sum' {s.shape} and 'sum2' {s2.shape} must be HxWx3 alike")
+    check_coverage(meta, s.shape, f"{npz} (record {meta_p})")
     return ReferenceState(s.astype(np.float64), s2.astype(np.float64), spp, nf, meta)
 
 
@@ -231,7 +243,7 @@ def render_run(st: ReferenceState, dscene, seed: int, spp=None, seconds=None, ch
         if targets_met():
             break
         k = chunk if spp is None else min(chunk, spp - done)
-        pt = PathTracer(dscene, seed=seed, first_sample=done, window=st.meta.get("window"))
+        pt = PathTracer(dscene, seed=seed, first_sample=done, window=st.window)
         pt.run(k)
         s, s2, nf, _rays = pt.read_moments()
         st.sum += s
@@ -249,3 +261,205 @@ def render_run(st: ReferenceState, dscene, seed: int, spp=None, seconds=None, ch
     run["stopped_by"] = st.meta["stopped_by"] = ("spp" if spp is not None and done >= spp else
                                                  "targets" if targets_met() else "seconds")
     return st
+
+
+# ------------------------------------------------------------------------------- what a reference covers
+
+def _window(meta: dict):
+    w = meta.get("window")
+    return tuple(int(v) for v in w) if w is not None else None
+
+
+def check_coverage(meta: dict, shape, label: str):
+    """Raise unless arrays of ``shape`` (H, W, ...) are what the record ``meta`` says they cover: the
+    window's size for a window reference (its ``resolution`` is the whole image's, the window inside it),
+    the ``resolution`` for a whole-image one (when recorded)."""
+    h, w = int(shape[0]), int(shape[1])
+    res = meta.get("resolution")
+    win = _window(meta)
+    if win is not None:
+        x0, y0, x1, y1 = win
+        if (x1 - x0, y1 - y0) != (w, h):
+            raise PyrenderPMCError(f"{label}: field 'window' {list(win)} is {x1 - x0}x{y1 - y0} pixels but the "
+                                   f"arrays are {w}x{h}")
+        if res is not None and not (0 <= x0 < x1 <= res[0] and 0 <= y0 < y1 <= res[1]):
+            raise PyrenderPMCError(f"{label}: field 'window' {list(win)} is not inside field 'resolution' "
+                                   f"{list(res)} (the whole image's)")
+    elif res is not None and (int(res[0]), int(res[1])) != (w, h):
+        raise PyrenderPMCError(f"{label}: field 'resolution' is {list(res)} but the arrays are {w}x{h}")
+
+
+# ------------------------------------------------------------------------------------------ loading
+
+@dataclass
+class Reference:
+    """A loaded reference: the mean image, the variance of the per-pixel mean, the spp and the record.
+    A window reference's arrays are its ``window`` of the whole image (``image_resolution``)."""
+    image: np.ndarray           # HxWx3 float64 mean (of the window, for a window reference)
+    variance: np.ndarray        # HxWx3 float64 variance of the per-pixel mean
+    spp: int
+    meta: dict = field(default_factory=dict)
+    path: str = ""
+
+    @property
+    def window(self):
+        """(x0, y0, x1, y1) of a window reference (its arrays are that window), None for a whole image."""
+        return _window(self.meta)
+
+    @property
+    def image_resolution(self):
+        """(w, h) of the whole image: the record's ``resolution``, else (whole-image reference) the arrays'."""
+        res = self.meta.get("resolution")
+        if res is not None:
+            return int(res[0]), int(res[1])
+        if self.window is not None:
+            raise PyrenderPMCError(f"{self.path}: a window reference without field 'resolution'")
+        return int(self.image.shape[1]), int(self.image.shape[0])
+
+    def covers(self) -> str:
+        """'the whole WxH image' or 'window (x0, y0, x1, y1) of the WxH image' (for messages)."""
+        w, h = self.image_resolution
+        return f"the whole {w}x{h} image" if self.window is None else f"window {self.window} of the {w}x{h} image"
+
+
+def _stem(path) -> Path:
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix.lower() in (".npz", ".exr", ".json") else p
+    if stem.name.endswith("_var") and p.suffix.lower() == ".exr":
+        stem = stem.with_name(stem.name[:-4])
+    return stem
+
+
+def _read_record(meta_p: Path) -> dict:
+    try:
+        return json.loads(meta_p.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise PyrenderPMCError(f"{meta_p}: cannot read the reference record: {e}") from None
+
+
+def _load_exr_pair(path, stem: Path) -> Reference:
+    meta_p = stem.with_suffix(".json")
+    exr, var = stem.with_suffix(".exr"), stem.with_name(stem.name + "_var.exr")
+    missing = [str(q) for q in (exr, var, meta_p) if not q.exists()]
+    if missing:
+        raise PyrenderPMCError(f"reference {path}: missing {', '.join(missing)} (make references with "
+                               "benchmarks/make_reference.py; they are never generated automatically)")
+    from .imageio import read_image
+    meta = _read_record(meta_p)
+    if "spp" not in meta:
+        raise PyrenderPMCError(f"{meta_p}: field 'spp' is missing")
+    img = read_image(exr)[..., :3].astype(np.float64)
+    v = read_image(var)[..., :3].astype(np.float64)
+    if img.shape != v.shape:
+        raise PyrenderPMCError(f"{var}: size {v.shape[1]}x{v.shape[0]} differs from {exr} ({img.shape[1]}x{img.shape[0]})")
+    check_coverage(meta, img.shape, f"{exr} (record {meta_p})")
+    return Reference(img, v, int(meta["spp"]), meta, str(exr))
+
+
+def load_reference(path) -> Reference:
+    """Load a stored reference of either kind — whole image or window; ``Reference.window`` says which —
+    from ``NAME.npz`` (+ ``NAME.json``) written by benchmarks/make_reference.py (running sums: mean = sum/N,
+    variance of the mean = (sum2/N − mean²)/(N − 1)), or the EXR pair ``NAME.exr`` + ``NAME_var.exr`` +
+    ``NAME.json`` of tests/make_reference.py. ``path`` may be any of these files or NAME without a suffix
+    (the .npz is preferred). Where a whole image is needed, use :func:`load_whole_image_reference`."""
+    stem = _stem(path)
+    npz = stem.with_suffix(".npz")
+    if npz.exists() and Path(path).suffix.lower() != ".exr":
+        st = read_state(stem)
+        return Reference(st.mean(), st.variance(), st.spp, st.meta, str(npz))
+    return _load_exr_pair(path, stem)
+
+
+def load_whole_image_reference(path) -> Reference:
+    """:func:`load_reference`, refusing a window reference (what a comparison with a whole image needs)."""
+    ref = load_reference(path)
+    if ref.window is not None:
+        raise PyrenderPMCError(f"{ref.path}: a window reference (field 'window' {list(ref.window)} of the "
+                               f"{ref.image_resolution[0]}x{ref.image_resolution[1]} image), not a whole-image "
+                               "one; pool it into a whole-image reference with reference.pool_references")
+    return ref
+
+
+def load_window_reference(path) -> Reference:
+    """:func:`load_reference`, refusing a whole-image reference."""
+    ref = load_reference(path)
+    if ref.window is None:
+        raise PyrenderPMCError(f"{ref.path}: a whole-image reference (its record has no field 'window'), "
+                               "not a window reference")
+    return ref
+
+
+# ------------------------------------------------------------------------------------------ listing
+
+@dataclass(frozen=True)
+class StoredReference:
+    """What a stored reference's record says, without loading its arrays."""
+    stem: Path                  # NAME without a suffix (load it with load_reference(stem))
+    scene: str                  # the record's scene file
+    resolution: tuple           # (w, h) of the whole image (a window reference's too)
+    spp: int
+    window: tuple | None        # (x0, y0, x1, y1), None for a whole-image reference
+
+
+def stored_references(folder, scene_file=None, whole_image: bool | None = None) -> list:
+    """The references in ``folder`` (records NAME.json with a ``resolution`` beside NAME.npz or NAME.exr),
+    sorted by name: of ``scene_file`` only when given (matched by file name), whole-image ones only for
+    ``whole_image=True``, window ones only for False, both for None."""
+    out = []
+    for js in sorted(Path(folder).glob("*.json")):
+        try:
+            meta = json.loads(js.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if not isinstance(meta, dict) or "resolution" not in meta:
+            continue
+        if not js.with_suffix(".npz").exists() and not js.with_suffix(".exr").exists():
+            continue
+        if scene_file is not None and Path(str(meta.get("scene", ""))).name != Path(scene_file).name:
+            continue
+        win = _window(meta)
+        if whole_image is not None and (win is None) != whole_image:
+            continue
+        out.append(StoredReference(js.with_suffix(""), str(meta.get("scene", "")), tuple(meta["resolution"]),
+                                   int(meta.get("spp", 0)), win))
+    return out
+
+
+# ------------------------------------------------------------------------------------------ pooling
+
+def pool_references(whole: Reference, crop: Reference) -> Reference:
+    """A whole-image reference with a window reference of the same scene and resolution pooled into the
+    window: per pixel there, mean = (N1 m1 + N2 m2) / (N1 + N2) and the variance of that mean from the
+    pooled sums of squares — exactly the estimator of one run of N1 + N2 samples (the two use disjoint
+    seeds, so their samples are independent). Elsewhere the whole image's values; ``spp`` stays the whole
+    image's, meta["pooled_window"] / ["pooled_window_spp"] record the rest."""
+    if crop.window is None or whole.window is not None:
+        raise PyrenderPMCError(f"pool_references: {crop.path} must be a crop reference (meta 'window') and "
+                               f"{whole.path} a whole-image one")
+    for k in (k for k in COMPATIBLE_KEYS if k != "window"):   # the window is what differs
+        if k in whole.meta and k in crop.meta and whole.meta[k] != crop.meta[k]:
+            raise PyrenderPMCError(f"pool_references: field '{k}' of {crop.path} is {crop.meta[k]!r}, "
+                                   f"{whole.path} has {whole.meta[k]!r}")
+    seeds_w = {r.get("seed") for r in whole.meta.get("runs", [])} | {whole.meta.get("seed")}
+    shared = seeds_w & {r.get("seed") for r in crop.meta.get("runs", [])} - {None}
+    if shared:
+        raise PyrenderPMCError(f"pool_references: {crop.path} and {whole.path} share seed(s) {sorted(shared)}: "
+                               "their samples are the same, not independent")
+    x0, y0, x1, y1 = crop.window
+    img, var = np.array(whole.image, np.float64), np.array(whole.variance, np.float64)
+    H, W = img.shape[:2]
+    if list(crop.meta.get("resolution", [W, H])) != [W, H] or not (x1 <= W and y1 <= H):
+        raise PyrenderPMCError(f"pool_references: {crop.path} is a window {crop.window} of a "
+                               f"{crop.meta.get('resolution')} image, {whole.path} is {W}x{H}")
+    n1, n2 = float(whole.spp), float(crop.spp)
+
+    def sums(m, v, n):
+        return n * m, n * (v * (n - 1) + m * m)
+    s1, q1 = sums(img[y0:y1, x0:x1], var[y0:y1, x0:x1], n1)
+    s2, q2 = sums(np.asarray(crop.image, np.float64), np.asarray(crop.variance, np.float64), n2)
+    n = n1 + n2
+    m = (s1 + s2) / n
+    img[y0:y1, x0:x1] = m
+    var[y0:y1, x0:x1] = np.maximum((q1 + q2) / n - m * m, 0.0) / (n - 1)
+    meta = dict(whole.meta, pooled_window=list(crop.window), pooled_window_spp=int(n), pooled_with=crop.path)
+    return Reference(img, var, whole.spp, meta, whole.path)

@@ -8,7 +8,7 @@ reference is missing.
 
 This makes the fixed test reference (one seed, an EXR pair). Benchmark references — resumable, merged over
 seeds, stopped at a target standard error — are made with benchmarks/make_reference.py; both formats load
-with pyrender_pmc.metrics.load_reference.
+with pyrender_pmc.reference.load_reference.
 """
 import argparse
 import datetime

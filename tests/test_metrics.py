@@ -4,6 +4,7 @@ store (pyrender_pmc.reference), the scene files' caustic crops, and the arithmet
 Expected values are computed by hand from the formulas in metrics.py's docstrings (shown beside each)."""
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -340,6 +341,89 @@ def test_load_reference_exr_pair():
     from pathlib import Path
     ref = M.load_reference(Path(__file__).parent / "references" / "cbox_pt_256")
     assert ref.spp == 2048 and ref.image.shape == (256, 256, 3) and ref.variance.shape == (256, 256, 3)
+
+
+def _store(folder, name, w, h, spp, window=None, scene="scenes/x/x.json"):
+    """A stored reference (no rendering): every sample 1, so the mean is 1 and the variance 0."""
+    meta = {"scene": scene, "resolution": [w, h], **({"window": window} if window else {})}
+    st = R.new_state(w, h, meta)
+    st.sum += spp
+    st.sum2 += spp
+    st.spp = spp
+    R.write_state(folder / name, st, images=False)
+    return folder / name
+
+
+def test_window_reference_is_never_taken_for_a_whole_image_one(tmp_path):
+    """Issue 17's regression at its source: a window reference (its record's 'resolution' is the whole
+    image's, and it holds more spp) states its window when loaded, is refused by the whole-image loader and
+    left out of whole-image listings; a record whose arrays are not what it says is refused at load."""
+    whole_p = _store(tmp_path, "x_8", 8, 6, 4)
+    crop_p = _store(tmp_path, "x_8_caustic_crop", 8, 6, 1000, window=[2, 1, 5, 4])
+    crop = R.load_reference(crop_p)
+    assert crop.window == (2, 1, 5, 4) and crop.image.shape == (3, 3, 3) and crop.image_resolution == (8, 6)
+    assert crop.covers() == "window (2, 1, 5, 4) of the 8x6 image"
+    whole = R.load_whole_image_reference(whole_p)
+    assert whole.window is None and whole.image_resolution == (8, 6) and whole.covers() == "the whole 8x6 image"
+    assert R.load_window_reference(crop_p).window == crop.window
+    with pytest.raises(PyrenderPMCError, match=r"x_8_caustic_crop.npz: a window reference \(field 'window'"):
+        R.load_whole_image_reference(crop_p)
+    with pytest.raises(PyrenderPMCError, match="a whole-image reference"):
+        R.load_window_reference(whole_p)
+    names = lambda **kw: [r.stem.name for r in R.stored_references(tmp_path, **kw)]  # noqa: E731
+    assert names(scene_file="scenes/x/x.json", whole_image=True) == ["x_8"]
+    assert names(scene_file="x.json", whole_image=False) == ["x_8_caustic_crop"]
+    assert names() == ["x_8", "x_8_caustic_crop"] and names(scene_file="other.json") == []
+    assert R.stored_references(tmp_path, whole_image=False)[0].window == (2, 1, 5, 4)
+    assert R.pool_references(whole, crop).image.shape == (6, 8, 3)          # pooling keeps working
+    # records out of step with their arrays
+    rec = json.loads(crop_p.with_suffix(".json").read_text())
+    crop_p.with_suffix(".json").write_text(json.dumps({k: v for k, v in rec.items() if k != "window"}))
+    with pytest.raises(PyrenderPMCError, match=r"field 'resolution' is \[8, 6\] but the arrays are 3x3"):
+        R.load_reference(crop_p)
+    rec = json.loads(whole_p.with_suffix(".json").read_text())
+    whole_p.with_suffix(".json").write_text(json.dumps({**rec, "window": [0, 0, 4, 4]}))
+    with pytest.raises(PyrenderPMCError, match=r"field 'window' \[0, 0, 4, 4\] is 4x4 pixels but the arrays are 8x6"):
+        R.load_reference(whole_p)
+
+
+def test_stored_window_references_state_their_window():
+    """The committed references: every one with a 'window' in its record loads as a window reference whose
+    arrays are the window (never the whole image), is named as one, and is refused by the whole-image
+    loader; every other one loads as a whole image of its record's resolution."""
+    from pathlib import Path
+    repo = Path(__file__).resolve().parents[1]
+    found = {True: 0, False: 0}
+    for folder in (repo / "benchmarks" / "references", repo / "tests" / "references"):
+        for rec in R.stored_references(folder):
+            ref = R.load_reference(rec.stem)
+            assert ref.window == rec.window and ref.image_resolution == rec.resolution, rec
+            found[rec.window is None] += 1
+            if rec.window is None:
+                assert ref.image.shape[:2] == rec.resolution[::-1]
+                continue
+            x0, y0, x1, y1 = rec.window
+            assert ref.image.shape[:2] == (y1 - y0, x1 - x0) and ("crop" in rec.stem.name or "window" in rec.stem.name)
+            with pytest.raises(PyrenderPMCError, match="a window reference"):
+                R.load_whole_image_reference(rec.stem)
+    assert found[True] >= 3 and found[False] >= 2, found
+
+
+def test_metrics_reexports_and_perception_is_the_bottom_layer():
+    """metrics keeps luminance / tvi / the reference loaders as the same objects (callers outside metrics
+    import them from there); perception imports nothing of the package (issue 17 item 5)."""
+    import ast
+    from pathlib import Path
+    from pyrender_pmc import perception as P
+    assert M.tvi is P.tvi and M.luminance is P.luminance and M.LUMINANCE_WEIGHTS is P.LUMINANCE_WEIGHTS
+    assert M.luminance_variance_bound is P.luminance_variance_bound and M.TVI_BRANCHES is P.TVI_BRANCHES
+    assert M.load_reference is R.load_reference and M.pool_references is R.pool_references
+    assert M.Reference is R.Reference
+    tree = ast.parse(Path(P.__file__).read_text())
+    imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    assert not [m for m in imported if m.startswith("pyrender_pmc") or not m or m.startswith(".")], imported
+    assert {n.level for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} <= {0}
 
 
 # ----------------------------------------------------------------------------------- caustic crops

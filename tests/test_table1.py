@@ -99,6 +99,26 @@ def check_rerun(t1, out: Path, res, scene="cornell-box", method="E"):
     assert np.abs(new - old).max() <= tol, (np.abs(new - old).max(), tol)
 
 
+def test_find_reference_never_takes_a_window_reference(tmp_path):
+    """Issue 17 item 0: benchmarks/references/dragon_160_caustic_crop (a window reference: its record has the
+    whole image's resolution 160x120 and 40x the spp of dragon_160) was taken for the dragon's whole-image
+    reference at the quick 32x24 (then 9x7 after the box filter: "image is 32x24 but the reference is 9x7").
+    The stored dragon_160 must win; a folder holding only a window reference has no whole-image reference."""
+    t1 = _load("table1")
+    mean, var, desc = t1.find_reference("scenes/dragon/dragon.json", (32, 24))
+    assert mean.shape == var.shape == (24, 32, 3)
+    assert desc["path"] == "benchmarks/references/dragon_160.npz" and desc["box_filter"] == 5
+    from pyrender_pmc import reference as R
+    st = R.new_state(8, 6, {"scene": "scenes/dragon/dragon.json", "resolution": [8, 6], "window": [0, 0, 4, 3]})
+    st.spp = 4
+    R.write_state(tmp_path / "d_crop", st, images=False)
+    assert t1.find_reference("scenes/dragon/dragon.json", (8, 6), folders=[tmp_path]) is None
+    R.write_state(tmp_path / "d", R.new_state(8, 6, {"scene": "scenes/dragon/dragon.json", "resolution": [8, 6]}),
+                  images=False)
+    mean, _, desc = t1.find_reference("scenes/dragon/dragon.json", (8, 6), folders=[tmp_path])
+    assert mean.shape == (6, 8, 3) and desc["path"].endswith("d.npz") and desc["spp"] == 0
+
+
 def test_table1_quick_smoke(tmp_path):
     """Box only, one seed, equal work: table, JSON, files, report and a rerun from the recorded options."""
     t1 = _load("table1")
