@@ -75,7 +75,9 @@ import subprocess
 import sys
 import time
 import traceback
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -86,7 +88,9 @@ import pyrender_pmc as pp  # noqa: E402
 from pyrender_pmc import metrics  # noqa: E402
 from pyrender_pmc import reference as R  # noqa: E402
 from pyrender_pmc.errors import PyrenderPMCError  # noqa: E402
+from pyrender_pmc.integrators.pmc import PMCSettings  # noqa: E402
 from pyrender_pmc.integrators.pmc.presets import PRESETS  # noqa: E402
+from pyrender_pmc.integrators.pmc.settings import CAUSTIC_WEIGHTS, R_MODES  # noqa: E402
 
 # ------------------------------------------------------------------------------------------ settings
 
@@ -96,20 +100,38 @@ SCENES = {
     "room": "scenes/room/room.pbrt",
 }
 
+DEFAULTS = PMCSettings()     # the pmc-er-e defaults (what a method does not set, it leaves to them)
+
 METHODS = ("PT", "E", "+Lens", "+Reg", "+Lens+Reg", "Best")
 SLUG = {"PT": "pt", "E": "e", "+Lens": "e_lens", "+Reg": "e_reg", "+Lens+Reg": "e_lens_reg", "Best": "best"}
 # Variants of a method: "METHOD/V1/V2..." adds each suffix's options (issue 9's benchmark of the weight
 # options: "+Reg/balance", "+Reg/paper", "+Reg/count", "+Reg/balance/count"), and "Best" is
 # preset="best" (pyrender_pmc/integrators/pmc/presets.py: the most efficient unbiased configuration measured
-# on the three scenes, beyond the paper; in the default --methods). The variants are not.
-VARIANT_OPTIONS = {"constant": dict(caustic_weights="constant"), "balance": dict(caustic_weights="balance"),
-                   "paper": dict(caustic_weights="paper"), "quantum": dict(r_mode="quantum"),
-                   "count": dict(r_mode="count"), "cap4": dict(variance_cap=4), "nocap": dict(variance_cap=0),
-                   "direct": dict(pt_classes=("emitter", "direct")), "nu4": dict(n_uniform=4)}
+# on the three scenes, beyond the paper; in the default --methods). The variants are not. A variant names a
+# value of one option (variant_options): a caustic_weights or r_mode choice, capN / nocap (variance_cap N / 0),
+# nuN (n_uniform N), direct (E D L paths also to the path tracer: pt_classes = the default's + "direct").
+VARIANT_FORMS = CAUSTIC_WEIGHTS + R_MODES + ("capN", "nocap", "nuN", "direct")
 # (since 2026-12-17 the defaults are r_mode="count" and variance_cap=4: "+Reg" is "+Reg/count/cap4", and the
 # old default is "+Reg/quantum/nocap")
 EXTRA_METHODS = ("+Reg/balance", "+Reg/paper", "+Reg/count", "+Reg/balance/count", "+Reg/paper/count", "+Reg/cap4",
                  "+Reg/count/cap4", "+Reg/quantum/nocap")
+
+
+def variant_options(variant: str) -> dict:
+    """The pmc options a /VARIANT suffix adds (see VARIANT_FORMS); ValueError for an unknown one."""
+    if variant in CAUSTIC_WEIGHTS:
+        return dict(caustic_weights=variant)
+    if variant in R_MODES:
+        return dict(r_mode=variant)
+    if variant == "nocap":
+        return dict(variance_cap=0)
+    if variant == "direct":
+        return dict(pt_classes=tuple(DEFAULTS.pt_classes) + ("direct",))
+    for prefix, option in (("cap", "variance_cap"), ("nu", "n_uniform")):
+        n = variant[len(prefix):]
+        if variant.startswith(prefix) and n.isdigit() and int(n) > 0:
+            return {option: int(n)}
+    raise ValueError(f"unknown method variant {variant!r} (known: {', '.join(VARIANT_FORMS)})")
 
 
 def method_slug(method: str) -> str:
@@ -119,9 +141,15 @@ def method_slug(method: str) -> str:
 
 def _method_choice(name: str) -> str:
     base, *variants = name.split("/")
-    if base not in SLUG or any(v not in VARIANT_OPTIONS for v in variants) or (variants and base in ("PT", "Best")):
+    try:
+        for v in variants:
+            variant_options(v)
+        ok = base in SLUG and not (variants and base in ("PT", "Best"))
+    except ValueError:
+        ok = False
+    if not ok:
         raise argparse.ArgumentTypeError(f"unknown method {name!r}: one of {', '.join(METHODS)}, "
-                                         f"optionally with /VARIANT suffixes ({', '.join(VARIANT_OPTIONS)})")
+                                         f"optionally with /VARIANT suffixes ({', '.join(VARIANT_FORMS)})")
     return name
 
 # The paper's settings (§4): population 5000, K = 20 mutations, 40 % eliminated, radii 5/10/50 px, 16 spp for
@@ -135,7 +163,10 @@ PAPER = {
     "room": dict(S=8, T=2350, n_variance=170400, n_caustics=121200),
 }
 
-COMMON = dict(population=5000, mutations=20, eliminate=0.4, radii=(5.0, 10.0, 50.0), spp_estimate=16)
+# The settings every PMC method of the table states in its render kwargs (and the table prints): the paper's
+# §4 values above, which are the settings' defaults (read from PMCSettings, never repeated here).
+TABLE_SETTINGS = ("population", "mutations", "eliminate", "radii", "spp_estimate")
+COMMON = {k: getattr(DEFAULTS, k) for k in TABLE_SETTINGS}
 
 # Scaled to this machine (PoCL, 2 cores). What limits the defaults is the stored references, not time:
 # cbox_pt_256 box-filtered to 128^2 holds 8192 spp and dragon_160 6160 spp, so a method's error must stay
@@ -192,35 +223,21 @@ def jsonable(x):
 # ------------------------------------------------------------------------------------- method options
 
 def scene_settings(scene_name: str, quick: bool, scale: float, overrides: dict) -> dict:
-    """Every parameter of one scene's table (printed with it and recorded)."""
+    """Every parameter of one scene's table (printed with it and recorded): the scene's scaled (or the quick)
+    settings, with the command line's ``overrides`` (None: not given) winning."""
     sc = SCALED[scene_name]
-    res = tuple(sc["quick_resolution"] if quick else sc["resolution"])
-    if overrides.get("resolution"):
-        res = tuple(overrides["resolution"])
-    S = QUICK["S"] if quick else sc["S"]
-    n_uniform = QUICK["n_uniform"] if quick else max(1, int(round(sc["n_uniform"] * scale)))
-    seconds = QUICK["seconds"] if quick else sc["seconds"] * scale
-    pop = QUICK["population"] if quick else COMMON["population"]
-    for k, v in (("S", "S"), ("n_uniform", "n_uniform"), ("seconds", "seconds"), ("population", "population")):
-        if overrides.get(k) is not None:
-            if k == "S":
-                S = overrides[k]
-            elif k == "n_uniform":
-                n_uniform = overrides[k]
-            elif k == "seconds":
-                seconds = overrides[k]
-            else:
-                pop = overrides[k]
+    o = {k: v for k, v in overrides.items() if v is not None}
+    res = tuple(o.get("resolution") or (sc["quick_resolution"] if quick else sc["resolution"]))
+    S = o.get("S", QUICK["S"] if quick else sc["S"])
+    n_uniform = o.get("n_uniform", QUICK["n_uniform"] if quick else max(1, int(round(sc["n_uniform"] * scale))))
+    seconds = o.get("seconds", QUICK["seconds"] if quick else sc["seconds"] * scale)
+    pop = o.get("population", QUICK["population"] if quick else COMMON["population"])
     pixels = res[0] * res[1]
     paper = PAPER[scene_name]
-    n_var = overrides.get("n_variance")
-    if n_var is None:
-        n_var = max(1, int(round(sc["variance_fraction"] * pixels * n_uniform)))
-    n_caus = overrides.get("n_caustics")
-    if n_caus is None:
-        n_caus = max(1, int(round(n_var * paper["n_caustics"] / paper["n_variance"])))
+    n_var = o.get("n_variance", max(1, int(round(sc["variance_fraction"] * pixels * n_uniform))))
+    n_caus = o.get("n_caustics", max(1, int(round(n_var * paper["n_caustics"] / paper["n_variance"]))))
     pmc = dict(COMMON, population=int(pop), n_uniform=int(n_uniform))
-    return dict(resolution=list(res), pixels=pixels, S=int(S), T=overrides.get("T"), n_uniform=int(n_uniform),
+    return dict(resolution=list(res), pixels=pixels, S=int(S), T=o.get("T"), n_uniform=int(n_uniform),
                 seconds=float(seconds), n_variance=int(n_var), n_caustics=int(n_caus), pmc=pmc,
                 pt_spp_equal_work=int(pmc["spp_estimate"] + S * n_uniform), paper=paper,
                 variance_fraction=sc["variance_fraction"])
@@ -243,7 +260,7 @@ def method_options(method: str, st: dict) -> dict:
         o["n_variance"] = st["n_variance"]
         o["n_caustics"] = st["n_caustics"]
     for v in variants:
-        o.update(VARIANT_OPTIONS[v])
+        o.update(variant_options(v))
     return o
 
 
@@ -458,113 +475,164 @@ def evaluate(image, ref_mean, ref_var, s, crop):
                 ref_noise_ok=ok, ref_noise_caustic_ok=cok, ref_noise_message=msg)
 
 
-def run_scene(scene_name, mode, st, seeds, methods, out: Path, args, ref, scene, log):
+@dataclass
+class SceneJob:
+    """One scene in one mode: what every run of it needs."""
+    scene: object               # the loaded pyrender_pmc scene
+    name: str                   # its key in SCENES
+    mode: str                   # "equal-work" or "equal-time"
+    st: dict                    # scene_settings(...)
+    out: Path
+    args: argparse.Namespace
+    ref: tuple                  # (mean, variance, description, display scale, PNG exposure)
+    log: Callable[[str], None]
+
+    @property
+    def scene_file(self) -> str:
+        return SCENES[self.name]
+
+    @property
+    def crop(self):
+        """The scene's caustic crop at the benchmark resolution (None when it names none)."""
+        if self.scene.caustic_crop is None:
+            return None
+        return self.scene.caustic_crop_at(tuple(self.st["resolution"]))
+
+
+def run_scene(job: SceneJob, seeds, methods):
     """All methods x seeds of one scene in one mode -> list of per-method rows."""
-    ref_mean, ref_var, ref_desc, s, exposure = ref
-    crop = scene.caustic_crop_at(tuple(st["resolution"])) if scene.caustic_crop is not None else None
-    scene_file = SCENES[scene_name]
-    rows = []
-    for method in methods:
-        row = dict(scene=scene_name, mode=mode, method=method, status=STATUS_OK, runs=[], curve=[], message="")
-        kw0 = render_kwargs(method, mode, st, seeds[0])
-        row["options"] = jsonable(kw0)
-        try:
-            ni = probe_not_implemented(kw0)
-        except PyrenderPMCError as e:
-            ni = None
-            row.update(status="error", message=f"invalid options: {e}")
-        if ni:
-            row.update(status=STATUS_NOT_IMPLEMENTED, message=ni)
-            log(f"  {method:10s} not implemented: {ni}")
-            rows.append(row)
-            continue
-        if row["status"] != STATUS_OK:
-            rows.append(row)
-            continue
-        t0 = time.perf_counter()
-        try:
-            do_render(scene, warmup_kwargs(kw0), device=args.device)
-        except Exception:  # noqa: BLE001 - the timed run reports it
-            pass
-        row["warmup_seconds"] = time.perf_counter() - t0
-        for seed in seeds:
-            kw = render_kwargs(method, mode, st, seed)
-            rec = run_one(scene, scene_name, scene_file, method, mode, kw, seed, out, args, ref, crop, log)
-            if rec.get("status") == STATUS_NOT_IMPLEMENTED:
-                row.update(status=STATUS_NOT_IMPLEMENTED, message=rec["message"])
-                break
-            if rec.get("status") == "error":
-                row.update(status="error", message=rec["message"])
-                break
-            row["runs"].append(rec)
-        if row["status"] == STATUS_OK and row["runs"]:
-            # Err-versus-time curve: the first seed at smaller budgets
-            for f in args.curve_fractions:
-                kw = render_kwargs(method, mode, st, seeds[0], fraction=f)
-                rec = run_one(scene, scene_name, scene_file, method, mode, kw, seeds[0], out, args, ref, crop, log,
-                              tag=f"_curve{f:g}")
-                if rec.get("status") in (None, STATUS_OK):
-                    row["curve"].append(dict(fraction=f, time=rec["time"], err=rec["err"],
-                                             caustic_err=rec["caustic_err"], relmse=rec["relmse"],
-                                             render_kwargs=rec["render_kwargs"]))
-            noisy = [r for r in row["runs"] if not r["ref_noise_ok"]]
-            if noisy:
-                msg = noisy[0]["ref_noise_message"]
-                if ref_desc["kind"] == "stored" and not args.quick:
-                    cmd = make_reference_command(scene_name, scene_file, st["resolution"])
-                    stem = Path(ref_desc.get("path", "")).with_suffix("")
-                    if stem.parent.name == "references" and stem.parent.parent.name == "benchmarks":
-                        more = (f"continue the stored one: `python benchmarks/make_reference.py {scene_file} "
-                                f"--name {stem.name} --resume --spp N`, or make a new one: `{cmd}`")
-                    else:
-                        more = f"make a benchmark reference: `{cmd}`"
-                    row.update(status="refused: reference too noisy", message=f"{msg} — {more}")
-                else:
-                    row.update(status="ok (reference noisy: pipeline test only)", message=msg)
-        rows.append(row)
-    return rows
+    return [run_method(job, method, seeds) for method in methods]
 
 
-def run_one(scene, scene_name, scene_file, method, mode, kw, seed, out, args, ref, crop, log, tag=""):
-    ref_mean, ref_var, ref_desc, s, exposure = ref
+def probe_status(kw: dict):
+    """(status, message) of a method's options before any render: ok, not implemented, or invalid."""
+    try:
+        ni = probe_not_implemented(kw)
+    except PyrenderPMCError as e:
+        return "error", f"invalid options: {e}"
+    return (STATUS_NOT_IMPLEMENTED, ni) if ni else (STATUS_OK, "")
+
+
+def warm_up(job: SceneJob, kw: dict) -> float:
+    """Seconds of one cheap render with a method's kernels (not counted in any Time; its errors are left to
+    the timed runs to report)."""
     t0 = time.perf_counter()
     try:
-        r = do_render(scene, kw, device=args.device)
+        do_render(job.scene, warmup_kwargs(kw), device=job.args.device)
+    except Exception:  # noqa: BLE001 - the timed run reports it
+        pass
+    return time.perf_counter() - t0
+
+
+def run_method(job: SceneJob, method: str, seeds) -> dict:
+    """One method's row: probe, warm-up, one run per seed, the Err-versus-time curve, the reference check."""
+    row = dict(scene=job.name, mode=job.mode, method=method, status=STATUS_OK, runs=[], curve=[], message="")
+    kw0 = render_kwargs(method, job.mode, job.st, seeds[0])
+    row["options"] = jsonable(kw0)
+    row["status"], row["message"] = probe_status(kw0)
+    if row["status"] == STATUS_NOT_IMPLEMENTED:
+        job.log(f"  {method:10s} not implemented: {row['message']}")
+    if row["status"] != STATUS_OK:
+        return row
+    row["warmup_seconds"] = warm_up(job, kw0)
+    for seed in seeds:
+        rec = run_one(job, method, render_kwargs(method, job.mode, job.st, seed), seed)
+        if rec["status"] in (STATUS_NOT_IMPLEMENTED, "error"):
+            row.update(status=rec["status"], message=rec["message"])
+            break
+        row["runs"].append(rec)
+    if row["status"] == STATUS_OK and row["runs"]:
+        row["curve"] = curve_points(job, method, seeds[0])
+        judge_reference_noise(job, row)
+    return row
+
+
+def curve_points(job: SceneJob, method: str, seed: int) -> list:
+    """Err versus time: the first seed again at each of --curve-fractions of the budget."""
+    points = []
+    for f in job.args.curve_fractions:
+        kw = render_kwargs(method, job.mode, job.st, seed, fraction=f)
+        rec = run_one(job, method, kw, seed, tag=f"_curve{f:g}")
+        if rec["status"] == STATUS_OK:
+            points.append(dict(fraction=f, time=rec["time"], err=rec["err"], caustic_err=rec["caustic_err"],
+                               relmse=rec["relmse"], render_kwargs=rec["render_kwargs"]))
+    return points
+
+
+def judge_reference_noise(job: SceneJob, row: dict):
+    """A row whose runs' Err is not >= 10x the reference's own noise is refused (naming the command that
+    makes a better reference); with --quick or a reference made on the fly it is kept, marked as such."""
+    noisy = [r for r in row["runs"] if not r["ref_noise_ok"]]
+    if not noisy:
+        return
+    msg = noisy[0]["ref_noise_message"]
+    ref_desc = job.ref[2]
+    if ref_desc["kind"] != "stored" or job.args.quick:
+        row.update(status="ok (reference noisy: pipeline test only)", message=msg)
+        return
+    cmd = make_reference_command(job.name, job.scene_file, job.st["resolution"])
+    stem = Path(ref_desc.get("path", "")).with_suffix("")
+    if stem.parent.name == "references" and stem.parent.parent.name == "benchmarks":
+        more = (f"continue the stored one: `python benchmarks/make_reference.py {job.scene_file} "
+                f"--name {stem.name} --resume --spp N`, or make a new one: `{cmd}`")
+    else:
+        more = f"make a benchmark reference: `{cmd}`"
+    row.update(status="refused: reference too noisy", message=f"{msg} — {more}")
+
+
+def render_or_status(job: SceneJob, kw: dict):
+    """(result, None), or (None, {status, message}) when the render raised (the table goes on)."""
+    try:
+        return do_render(job.scene, kw, device=job.args.device), None
     except PyrenderPMCError as e:
         if "not implemented" in str(e):
-            return dict(status=STATUS_NOT_IMPLEMENTED, message=str(e))
-        log(traceback.format_exc())
-        return dict(status="error", message=f"{type(e).__name__}: {e}")
+            return None, dict(status=STATUS_NOT_IMPLEMENTED, message=str(e))
+        job.log(traceback.format_exc())
+        return None, dict(status="error", message=f"{type(e).__name__}: {e}")
     except Exception as e:  # noqa: BLE001 - recorded, the table goes on
-        log(traceback.format_exc())
-        return dict(status="error", message=f"{type(e).__name__}: {e}")
-    wall = time.perf_counter() - t0
-    stats = r.stats
-    secs = float(stats["seconds"]["render"])
-    stem = f"{method_slug(method)}_s{seed}{tag}"
-    img_stem = out / "images" / mode / scene_name / stem
-    save_image(img_stem, r.image, exposure)
-    maps = extract_maps(stats)
+        job.log(traceback.format_exc())
+        return None, dict(status="error", message=f"{type(e).__name__}: {e}")
+
+
+def save_run(job: SceneJob, stem: str, r) -> dict:
+    """A run's image (EXR + PNG), its maps (.npy) and its stats (JSON) under OUT; their paths relative to OUT."""
+    out = job.out
+    img_stem = out / "images" / job.mode / job.name / stem
+    save_image(img_stem, r.image, job.ref[4])
     map_files = {}
-    for name, a in maps.items():
-        p = out / "maps" / mode / scene_name / f"{stem}_{name}.npy"
+    for name, a in extract_maps(r.stats).items():
+        p = out / "maps" / job.mode / job.name / f"{stem}_{name}.npy"
         p.parent.mkdir(parents=True, exist_ok=True)
         np.save(p, a)
         map_files[name] = str(p.relative_to(out))
-    st_path = out / "stats" / mode / scene_name / f"{stem}.json"
+    st_path = out / "stats" / job.mode / job.name / f"{stem}.json"
     st_path.parent.mkdir(parents=True, exist_ok=True)
-    st_path.write_text(json.dumps(jsonable(strip_maps(stats)), indent=1))
-    ev = evaluate(r.image, ref_mean, ref_var, s, crop)
+    st_path.write_text(json.dumps(jsonable(strip_maps(r.stats)), indent=1))
+    return dict(image=str(img_stem.with_suffix(".exr").relative_to(out)),
+                png=str(img_stem.with_suffix(".png").relative_to(out)), stats_file=str(st_path.relative_to(out)),
+                maps=map_files)
+
+
+def run_one(job: SceneJob, method: str, kw: dict, seed: int, tag: str = "") -> dict:
+    """One render with its files and errors: the run's record (status ok), or {status, message}."""
+    ref_mean, ref_var, _, s, _ = job.ref
+    t0 = time.perf_counter()
+    r, failed = render_or_status(job, kw)
+    if failed:
+        return failed
+    wall = time.perf_counter() - t0
+    stats = r.stats
+    secs = float(stats["seconds"]["render"])
+    files = save_run(job, f"{method_slug(method)}_s{seed}{tag}", r)
+    ev = evaluate(r.image, ref_mean, ref_var, s, job.crop)
     eff = metrics.efficiency(secs, ev["err"]) if ev["err"] > 0 and secs > 0 else None
     ceff = (metrics.efficiency(secs, ev["caustic_err"]) if ev["caustic_err"] and secs > 0 else None)
-    rec = dict(status=STATUS_OK, seed=int(seed), scene_file=scene_file, render_kwargs=jsonable(kw), time=secs,
-               wall_seconds=wall, eff=eff, caustic_eff=ceff, image=str(img_stem.with_suffix(".exr").relative_to(out)),
-               png=str(img_stem.with_suffix(".png").relative_to(out)), stats_file=str(st_path.relative_to(out)),
-               maps=map_files, stats=summarize_stats(stats), **ev)
+    rec = dict(status=STATUS_OK, seed=int(seed), scene_file=job.scene_file, render_kwargs=jsonable(kw), time=secs,
+               wall_seconds=wall, eff=eff, caustic_eff=ceff, **files, stats=summarize_stats(stats), **ev)
     S = stats.get("S", "")
-    log(f"  {method:10s} seed {seed}{tag:12s} {secs:7.2f} s  Err {ev['err']:.4g}  relMSE {ev['relmse']:.4g}  "
-        f"crop Err {ev['caustic_err'] if ev['caustic_err'] is not None else float('nan'):.4g}  "
-        f"{'S=' + str(S) if S != '' else 'spp=' + str(stats.get('spp'))}")
+    job.log(f"  {method:10s} seed {seed}{tag:12s} {secs:7.2f} s  Err {ev['err']:.4g}  relMSE {ev['relmse']:.4g}  "
+            f"crop Err {ev['caustic_err'] if ev['caustic_err'] is not None else float('nan'):.4g}  "
+            f"{'S=' + str(S) if S != '' else 'spp=' + str(stats.get('spp'))}")
     return rec
 
 
@@ -603,72 +671,89 @@ def _ci(d, f="{:.3g}"):
 
 
 def markdown(result: dict) -> str:
-    L = ["# Table 1 on this machine", ""]
-    m = result["meta"]
-    L += [f"* command: `{m['command']}`", f"* commit: {m['commit']}", f"* date: {m['date']} (load {m['load']})",
-          f"* device: {m['device']}", f"* modes: {', '.join(m['modes'])}; seeds: {m['seeds']}"
-          + ("; **--quick: pipeline test, not numbers**" if m["quick"] else ""), ""]
-    L += ["Values are medians over the seeds with the 5–95 % interval of the per-seed values in brackets; Eff "
-          "ratios are per-seed paired ratios (seed i against seed i of E / PT). Time: render seconds. "
-          "Err: perceptual error (metrics.perceptual_error, display scale from the reference); Eff = "
-          "1/(Time·Err). Iter (S, T): S outer iterations reached and T the inner steps of an iteration (smallest–"
-          "largest over the seeds; the final drain's steps not counted); PT: its spp.", ""]
+    """table1.md: the run's record, then per scene its settings and one table per mode."""
+    L = _header_md(result["meta"])
     for sc in result["scenes"]:
-        name = sc["scene"]
-        L += [f"## {name}", ""]
-        if sc.get("skipped"):
-            L += [f"**skipped**: {sc['skipped']}", ""]
-            continue
-        st = sc["settings"]
-        ref = sc["reference"]
-        L += [f"* scene file: `{sc['scene_file']}`, resolution {st['resolution'][0]}x{st['resolution'][1]}, "
-              f"caustic crop {sc['caustic_crop']}",
-              f"* reference: {ref['kind']}" + (f" `{ref.get('path')}`" if ref.get("path") else "")
-              + f", {ref.get('samples_per_benchmark_pixel')} samples per benchmark pixel"
-              + (f" (box-filtered {ref['box_filter']}x from {ref['stored_resolution']})" if ref.get("box_filter", 1) > 1 else "")
-              + f"; display scale s = {sc['display_scale']:.4g} cd/m² per unit",
-              f"* PMC settings (all PMC methods): population {st['pmc']['population']}, {st['pmc']['mutations']} "
-              f"mutations, {st['pmc']['eliminate']:.0%} eliminated, radii {'/'.join(f'{r:g}' for r in st['pmc']['radii'])} px, "
-              f"{st['pmc']['spp_estimate']} spp for Ẽ, n_uniform {st['n_uniform']}; equal work: S = {st['S']}, "
-              f"T = {st['T'] if st['T'] is not None else 'until the pool is used up'}, PT spp = "
-              f"spp_estimate + S·n_uniform = {st['pt_spp_equal_work']}; equal time: {st['seconds']:g} s",
-              f"* +Reg: N_variance = {st['n_variance']} ({st['variance_fraction']:g} × pixels × n_uniform), "
-              f"N_caustics = {st['n_caustics']} (paper's N_caustics/N_variance ratio "
-              f"{st['paper']['n_caustics']}/{st['paper']['n_variance']}); paper: (S, T) = "
-              f"({st['paper']['S']}, {st['paper']['T']})", ""]
-        for mode in result["meta"]["modes"]:
-            rows = [r for r in result["rows"] if r["scene"] == name and r["mode"] == mode]
-            if not rows:
-                continue
-            L += [f"### {name}, {mode}", "",
-                  "| Method | status | Iter (S, T) | N_variance | N_caustics | Time (s) | Err | relMSE | caustic-crop Err "
-                  "| Eff | Eff / E | Eff / PT | crop Eff / PT |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-            for r in rows:
-                if r["runs"]:
-                    sS = sorted({x["stats"].get("S") for x in r["runs"] if x["stats"].get("S") is not None})
-                    Ts = [max(x["stats"].get("iteration_steps") or [0]) for x in r["runs"]] \
-                        if r["method"] != "PT" else []
-                    if r["method"] == "PT":
-                        it = "spp " + "/".join(str(v) for v in sorted({x["stats"].get("spp") for x in r["runs"]}))
-                    else:
-                        it = f"{'/'.join(map(str, sS))}, {min(Ts)}–{max(Ts)}" if Ts else "—"
-                else:
-                    it = "—"
-                reg = "Reg" in r["method"]
-                ok = r["status"].startswith("ok")
-                g = (lambda k: r.get(k) if ok else None)
-                L.append(f"| {r['method']} | {r['status']} | {it} | {st['n_variance'] if reg else 0} | "
-                         f"{st['n_caustics'] if reg else 0} | {_ci(r.get('time'), '{:.2f}')} | {_ci(g('err'))} | "
-                         f"{_ci(g('relmse'))} | {_ci(g('caustic_err'))} | {_ci(g('eff'))} | "
-                         f"{_ci(g('eff_ratio_vs_E'))} | {_ci(g('eff_ratio_vs_PT'))} | "
-                         f"{_ci(g('caustic_eff_ratio_vs_PT'))} |")
-            L.append("")
-            for r in rows:
-                if r["message"]:
-                    L.append(f"* {r['method']}: {r['message']}")
-            L.append("")
+        L += _scene_md(sc, result)
     return "\n".join(L) + "\n"
+
+
+def _header_md(m: dict) -> list:
+    return ["# Table 1 on this machine", "",
+            f"* command: `{m['command']}`", f"* commit: {m['commit']}", f"* date: {m['date']} (load {m['load']})",
+            f"* device: {m['device']}", f"* modes: {', '.join(m['modes'])}; seeds: {m['seeds']}"
+            + ("; **--quick: pipeline test, not numbers**" if m["quick"] else ""), "",
+            "Values are medians over the seeds with the 5–95 % interval of the per-seed values in brackets; Eff "
+            "ratios are per-seed paired ratios (seed i against seed i of E / PT). Time: render seconds. "
+            "Err: perceptual error (metrics.perceptual_error, display scale from the reference); Eff = "
+            "1/(Time·Err). Iter (S, T): S outer iterations reached and T the inner steps of an iteration (smallest–"
+            "largest over the seeds; the final drain's steps not counted); PT: its spp.", ""]
+
+
+def _scene_md(sc: dict, result: dict) -> list:
+    name = sc["scene"]
+    L = [f"## {name}", ""]
+    if sc.get("skipped"):
+        return L + [f"**skipped**: {sc['skipped']}", ""]
+    L += _settings_md(sc)
+    for mode in result["meta"]["modes"]:
+        rows = [r for r in result["rows"] if r["scene"] == name and r["mode"] == mode]
+        if rows:
+            L += _mode_table_md(name, mode, rows, sc["settings"])
+    return L
+
+
+def _settings_md(sc: dict) -> list:
+    st, ref = sc["settings"], sc["reference"]
+    return [f"* scene file: `{sc['scene_file']}`, resolution {st['resolution'][0]}x{st['resolution'][1]}, "
+            f"caustic crop {sc['caustic_crop']}",
+            f"* reference: {ref['kind']}" + (f" `{ref.get('path')}`" if ref.get("path") else "")
+            + f", {ref.get('samples_per_benchmark_pixel')} samples per benchmark pixel"
+            + (f" (box-filtered {ref['box_filter']}x from {ref['stored_resolution']})" if ref.get("box_filter", 1) > 1 else "")
+            + f"; display scale s = {sc['display_scale']:.4g} cd/m² per unit",
+            f"* PMC settings (all PMC methods): population {st['pmc']['population']}, {st['pmc']['mutations']} "
+            f"mutations, {st['pmc']['eliminate']:.0%} eliminated, radii {'/'.join(f'{r:g}' for r in st['pmc']['radii'])} px, "
+            f"{st['pmc']['spp_estimate']} spp for Ẽ, n_uniform {st['n_uniform']}; equal work: S = {st['S']}, "
+            f"T = {st['T'] if st['T'] is not None else 'until the pool is used up'}, PT spp = "
+            f"spp_estimate + S·n_uniform = {st['pt_spp_equal_work']}; equal time: {st['seconds']:g} s",
+            f"* +Reg: N_variance = {st['n_variance']} ({st['variance_fraction']:g} × pixels × n_uniform), "
+            f"N_caustics = {st['n_caustics']} (paper's N_caustics/N_variance ratio "
+            f"{st['paper']['n_caustics']}/{st['paper']['n_variance']}); paper: (S, T) = "
+            f"({st['paper']['S']}, {st['paper']['T']})", ""]
+
+
+def _mode_table_md(name: str, mode: str, rows: list, st: dict) -> list:
+    L = [f"### {name}, {mode}", "",
+         "| Method | status | Iter (S, T) | N_variance | N_caustics | Time (s) | Err | relMSE | caustic-crop Err "
+         "| Eff | Eff / E | Eff / PT | crop Eff / PT |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    L += [_row_md(r, st) for r in rows]
+    L.append("")
+    L += [f"* {r['method']}: {r['message']}" for r in rows if r["message"]]
+    L.append("")
+    return L
+
+
+def _iter_cell(r: dict) -> str:
+    """'spp N/M' for PT, 'S..., T_min–T_max' for a PMC method (over the seeds), '—' without runs."""
+    if not r["runs"]:
+        return "—"
+    if r["method"] == "PT":
+        return "spp " + "/".join(str(v) for v in sorted({x["stats"].get("spp") for x in r["runs"]}))
+    sS = sorted({x["stats"].get("S") for x in r["runs"] if x["stats"].get("S") is not None})
+    Ts = [max(x["stats"].get("iteration_steps") or [0]) for x in r["runs"]]
+    return f"{'/'.join(map(str, sS))}, {min(Ts)}–{max(Ts)}" if Ts else "—"
+
+
+def _row_md(r: dict, st: dict) -> str:
+    reg = "Reg" in r["method"]
+    ok = r["status"].startswith("ok")
+    g = (lambda k: r.get(k) if ok else None)
+    return (f"| {r['method']} | {r['status']} | {_iter_cell(r)} | {st['n_variance'] if reg else 0} | "
+            f"{st['n_caustics'] if reg else 0} | {_ci(r.get('time'), '{:.2f}')} | {_ci(g('err'))} | "
+            f"{_ci(g('relmse'))} | {_ci(g('caustic_err'))} | {_ci(g('eff'))} | "
+            f"{_ci(g('eff_ratio_vs_E'))} | {_ci(g('eff_ratio_vs_PT'))} | "
+            f"{_ci(g('caustic_eff_ratio_vs_PT'))} |")
 
 
 # ---------------------------------------------------------------------------------------------- main
@@ -731,87 +816,115 @@ def do_rerun(a):
     return 1
 
 
+def run_meta(a, argv, ctx) -> dict:
+    """The run's record: command, commit, date, load, device, modes, seeds, arguments."""
+    argv_used = sys.argv if argv is None else ["benchmarks/table1.py"] + list(argv)
+    return dict(command="python " + " ".join(shlex.quote(x) for x in argv_used), commit=_commit(),
+                date=f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M:%S} UTC",
+                load=f"{os.getloadavg()[0]:.1f}", device=ctx.info.label, cpu_count=os.cpu_count(),
+                modes=["equal-work", "equal-time"] if a.mode == "both" else [a.mode],
+                seeds=list(range(a.first_seed, a.first_seed + a.seeds)), quick=a.quick, scale=a.scale,
+                args=jsonable(vars(a)), methods=list(a.methods), numpy=np.__version__)
+
+
+def overrides_of(a) -> dict:
+    """The scene settings given on the command line (None: the scene's own)."""
+    return dict(S=a.S, T=a.T, n_uniform=a.n_uniform, population=a.population, n_variance=a.n_variance,
+                n_caustics=a.n_caustics, seconds=a.seconds,
+                resolution=tuple(int(v) for v in a.resolution.lower().split("x")) if a.resolution else None)
+
+
+def scene_reference(scene_name, scene, st, a, log):
+    """(mean, variance, description) of the scene's reference at the benchmark resolution and None, or None
+    and why the scene is skipped. --quick renders a quick PT reference where none is stored."""
+    scene_file = SCENES[scene_name]
+    found = find_reference(scene_file, st["resolution"])
+    if found is not None:
+        return found, None
+    if a.quick:
+        log(f"  no stored reference for {scene_name} at {st['resolution']}: rendering a QUICK PT reference "
+            f"on the fly ({QUICK['reference_spp']} spp) - pipeline test only")
+        return quick_reference(scene, st["resolution"], QUICK["reference_spp"], a.device), None
+    cmd = make_reference_command(scene_name, scene_file, st["resolution"])
+    return None, (f"no reference for {scene_file} at {st['resolution'][0]}x{st['resolution'][1]} "
+                  f"in benchmarks/references/ (or an integer multiple of it): make one with "
+                  f"`{cmd}` (hours; references are never made automatically)")
+
+
+def prepare_scene(scene_name, a, overrides, out: Path, log):
+    """A scene's entry of the JSON (settings, reference, display scale, crop) and (scene, settings, ref) for
+    its runs, or (entry, None) when it is skipped (its assets or its reference missing: entry['skipped'])."""
+    scene_file = SCENES[scene_name]
+    st = scene_settings(scene_name, a.quick, a.scale, overrides)
+    entry = dict(scene=scene_name, scene_file=scene_file, settings=jsonable(st))
+    log(f"\n== {scene_name} ({scene_file}) at {st['resolution'][0]}x{st['resolution'][1]}")
+    try:
+        scene = pp.load_scene(REPO / scene_file)
+    except Exception as e:  # noqa: BLE001 - assets missing on this machine
+        entry["skipped"] = (f"cannot load {scene_file} ({type(e).__name__}: {e}); its assets may be missing "
+                            "on this machine (see the scene's README.md)")
+        log(f"SKIPPED {scene_name}: {entry['skipped']}")
+        return entry, None
+    found, skipped = scene_reference(scene_name, scene, st, a, log)
+    if skipped:
+        entry["skipped"] = skipped
+        log(f"SKIPPED {scene_name}: {entry['skipped']}")
+        return entry, None
+    ref_mean, ref_var, ref_desc = found
+    s = metrics.display_scale_from_reference(ref_mean)
+    exposure = float(-np.log2(max(np.percentile(metrics.luminance(ref_mean), 99), 1e-12)))
+    save_image(out / "references" / scene_name, ref_mean, exposure)
+    crop = scene.caustic_crop_at(tuple(st["resolution"])) if scene.caustic_crop is not None else None
+    entry.update(reference=jsonable(ref_desc), display_scale=s, png_exposure=exposure,
+                 caustic_crop=list(crop) if crop else None, reference_png=f"references/{scene_name}.png",
+                 reference_exr=f"references/{scene_name}.exr")
+    log(f"  reference: {ref_desc['kind']} {ref_desc.get('path', '')} ({ref_desc['samples_per_benchmark_pixel']} "
+        f"samples/pixel); display scale {s:.4g}; caustic crop {crop}")
+    log(f"  settings: {json.dumps(jsonable(st))}")
+    return entry, (scene, st, (ref_mean, ref_var, ref_desc, s, exposure))
+
+
+def write_outputs(out: Path, result: dict, log):
+    (out / "table1.json").write_text(json.dumps(jsonable(result), indent=1))
+    md = markdown(jsonable(result))
+    (out / "table1.md").write_text(md)
+    log("\n" + md)
+    log(f"wrote {out / 'table1.json'} and {out / 'table1.md'} in {result['meta']['seconds_total']:.0f} s")
+
+
 def main(argv=None):
     a = parse_args(argv)
     if a.rerun:
         return do_rerun(a)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    log_f = open(out / "table1.log", "w")
+    with open(out / "table1.log", "w") as log_f:
+        def log(msg):
+            print(msg, flush=True)
+            log_f.write(msg + "\n")
+            log_f.flush()
 
-    def log(msg):
-        print(msg, flush=True)
-        log_f.write(msg + "\n")
-        log_f.flush()
-
-    ctx = pp.get_context(a.device)
-    modes = ["equal-work", "equal-time"] if a.mode == "both" else [a.mode]
-    seeds = list(range(a.first_seed, a.first_seed + a.seeds))
-    overrides = dict(S=a.S, T=a.T, n_uniform=a.n_uniform, population=a.population, n_variance=a.n_variance,
-                     n_caustics=a.n_caustics, seconds=a.seconds,
-                     resolution=tuple(int(v) for v in a.resolution.lower().split("x")) if a.resolution else None)
-    argv_used = sys.argv if argv is None else ["benchmarks/table1.py"] + list(argv)
-    meta = dict(command="python " + " ".join(shlex.quote(x) for x in argv_used), commit=_commit(),
-                date=f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M:%S} UTC",
-                load=f"{os.getloadavg()[0]:.1f}", device=ctx.info.label, cpu_count=os.cpu_count(),
-                modes=modes, seeds=seeds, quick=a.quick, scale=a.scale, args=jsonable(vars(a)),
-                methods=list(a.methods), numpy=np.__version__)
-    log(f"device: {meta['device']}\ndate: {meta['date']}, load {meta['load']}\ncommand: {meta['command']}\n"
-        f"commit: {meta['commit']}")
-    if a.quick:
-        log("--quick: tiny resolution and short runs: this tests the pipeline, the numbers mean nothing")
-    result = dict(meta=meta, scenes=[], rows=[])
-    t_all = time.perf_counter()
-    for scene_name in a.scenes:
-        scene_file = SCENES[scene_name]
-        st = scene_settings(scene_name, a.quick, a.scale, overrides)
-        entry = dict(scene=scene_name, scene_file=scene_file, settings=jsonable(st))
-        result["scenes"].append(entry)
-        log(f"\n== {scene_name} ({scene_file}) at {st['resolution'][0]}x{st['resolution'][1]}")
-        try:
-            scene = pp.load_scene(REPO / scene_file)
-        except Exception as e:  # noqa: BLE001 - assets missing on this machine
-            entry["skipped"] = (f"cannot load {scene_file} ({type(e).__name__}: {e}); its assets may be missing "
-                                "on this machine (see the scene's README.md)")
-            log(f"SKIPPED {scene_name}: {entry['skipped']}")
-            continue
-        found = find_reference(scene_file, st["resolution"])
-        if found is None:
-            if a.quick:
-                log(f"  no stored reference for {scene_name} at {st['resolution']}: rendering a QUICK PT reference "
-                    f"on the fly ({QUICK['reference_spp']} spp) - pipeline test only")
-                found = quick_reference(scene, st["resolution"], QUICK["reference_spp"], a.device)
-            else:
-                cmd = make_reference_command(scene_name, scene_file, st["resolution"])
-                entry["skipped"] = (f"no reference for {scene_file} at {st['resolution'][0]}x{st['resolution'][1]} "
-                                    f"in benchmarks/references/ (or an integer multiple of it): make one with "
-                                    f"`{cmd}` (hours; references are never made automatically)")
-                log(f"SKIPPED {scene_name}: {entry['skipped']}")
+        meta = run_meta(a, argv, pp.get_context(a.device))
+        log(f"device: {meta['device']}\ndate: {meta['date']}, load {meta['load']}\ncommand: {meta['command']}\n"
+            f"commit: {meta['commit']}")
+        if a.quick:
+            log("--quick: tiny resolution and short runs: this tests the pipeline, the numbers mean nothing")
+        result = dict(meta=meta, scenes=[], rows=[])
+        t_all = time.perf_counter()
+        overrides = overrides_of(a)
+        for scene_name in a.scenes:
+            entry, prepared = prepare_scene(scene_name, a, overrides, out, log)
+            result["scenes"].append(entry)
+            if prepared is None:
                 continue
-        ref_mean, ref_var, ref_desc = found
-        s = metrics.display_scale_from_reference(ref_mean)
-        exposure = float(-np.log2(max(np.percentile(metrics.luminance(ref_mean), 99), 1e-12)))
-        save_image(out / "references" / scene_name, ref_mean, exposure)
-        crop = scene.caustic_crop_at(tuple(st["resolution"])) if scene.caustic_crop is not None else None
-        entry.update(reference=jsonable(ref_desc), display_scale=s, png_exposure=exposure,
-                     caustic_crop=list(crop) if crop else None, reference_png=f"references/{scene_name}.png",
-                     reference_exr=f"references/{scene_name}.exr")
-        log(f"  reference: {ref_desc['kind']} {ref_desc.get('path', '')} ({ref_desc['samples_per_benchmark_pixel']} "
-            f"samples/pixel); display scale {s:.4g}; caustic crop {crop}")
-        log(f"  settings: {json.dumps(jsonable(st))}")
-        for mode in modes:
-            log(f"  -- {mode}")
-            rows = run_scene(scene_name, mode, st, seeds, a.methods, out, a,
-                             (ref_mean, ref_var, ref_desc, s, exposure), scene, log)
-            result["rows"].extend(rows)
-    add_ratios(result["rows"])
-    meta["seconds_total"] = time.perf_counter() - t_all
-    (out / "table1.json").write_text(json.dumps(jsonable(result), indent=1))
-    md = markdown(jsonable(result))
-    (out / "table1.md").write_text(md)
-    log("\n" + md)
-    log(f"wrote {out / 'table1.json'} and {out / 'table1.md'} in {meta['seconds_total']:.0f} s")
-    log_f.close()
+            scene, st, ref = prepared
+            for mode in meta["modes"]:
+                log(f"  -- {mode}")
+                job = SceneJob(scene=scene, name=scene_name, mode=mode, st=st, out=out, args=a, ref=ref, log=log)
+                result["rows"].extend(run_scene(job, meta["seeds"], a.methods))
+        add_ratios(result["rows"])
+        meta["seconds_total"] = time.perf_counter() - t_all
+        write_outputs(out, result, log)
     return 1 if any(r["status"] == "error" for r in result["rows"]) else 0
 
 

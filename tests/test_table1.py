@@ -15,8 +15,11 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _load(name):
+    """benchmarks/NAME.py as a module (registered in sys.modules first, as an import does: its dataclasses
+    need it)."""
     spec = importlib.util.spec_from_file_location(f"bench_{name}", REPO / "benchmarks" / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
     spec.loader.exec_module(mod)
     return mod
 
