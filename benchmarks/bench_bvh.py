@@ -1,6 +1,7 @@
 """BVH build time (cache disabled) for the 100k dragon and a ~1M-triangle mesh.
 
     python benchmarks/bench_bvh.py [--repeat N]
+    python benchmarks/bench_bvh.py --quick       # both meshes made from 5000 dragon faces, 1 build each
 """
 from __future__ import annotations
 
@@ -13,12 +14,15 @@ from common import meshes, stamp, table
 from pyrender_pmc.accel.bvh import build_bvh
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="small stand-in meshes, one build (the script works)")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.repeat = 1
     rows = []
-    for name, pos in meshes():
+    for name, pos in meshes(quick=args.quick):
         ts, cs = [], []
         for _ in range(args.repeat):
             c0 = time.process_time()

@@ -2,9 +2,12 @@
 lens perturbation and regeneration must improve on), and the elimination rule / class split compared.
 
     python benchmarks/bench_equal_time.py [--seconds 30] [--seeds 3] [--scenes cornell-box dragon]
+    python benchmarks/bench_equal_time.py --quick     # 32x32 / 32x24, 0.3 s, 1 seed: the script works
 
-References: cornell-box — tests/references/cbox_pt_256 (2048 spp at 256², box-filtered to the benchmark's
-128²: 8192 samples per pixel); dragon — benchmarks/references/dragon_160 (make_reference.py, 160x120).
+References: the best stored whole-image reference at the benchmark resolution or a multiple of it
+(table1.find_reference): cornell-box — tests/references/cbox_pt_256 (2048 spp at 256², box-filtered to the
+benchmark's 128²: 8192 samples per pixel); dragon — benchmarks/references/dragon_160 (make_reference.py,
+160x120).
 Reports relMSE (mean over pixels and channels of (I − R)² / (R² + 0.01)) of the whole image and of the
 scene's caustic crop, median and range over the seeds, and the reference's own noise contribution.
 """
@@ -17,22 +20,28 @@ from pathlib import Path
 
 import numpy as np
 
-import pyrender_pmc as pp
-from pyrender_pmc import metrics
-
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+import pyrender_pmc as pp  # noqa: E402
+from pyrender_pmc import metrics  # noqa: E402
+from table1 import find_reference  # noqa: E402
+
+# scene file, resolution, --quick resolution
+SCENES = {"cornell-box": ("scenes/cornell-box/cornell-box.json", (128, 128), (32, 32)),
+          "dragon": ("scenes/dragon/dragon.json", (160, 120), (32, 24))}
 
 
-def references():
+def references(names, quick=False):
+    """{scene: (scene path, resolution, reference mean, variance)} for the scenes with a stored reference."""
     out = {}
-    r = metrics.load_reference(REPO / "tests" / "references" / "cbox_pt_256")
-    m = r.image.reshape(128, 2, 128, 2, 3).mean(axis=(1, 3))
-    v = r.variance.reshape(128, 2, 128, 2, 3).mean(axis=(1, 3)) / 4
-    out["cornell-box"] = (REPO / "scenes/cornell-box/cornell-box.json", (128, 128), m, v)
-    d = REPO / "benchmarks" / "references" / "dragon_160"
-    if d.with_suffix(".npz").exists():
-        r = metrics.load_reference(d)
-        out["dragon"] = (REPO / "scenes/dragon/dragon.json", (160, 120), r.image, r.variance)
+    for name in names:
+        scene_file, res, quick_res = SCENES[name]
+        res = quick_res if quick else res
+        found = find_reference(scene_file, res)
+        if found is not None:
+            out[name] = (REPO / scene_file, res, found[0], found[1])
     return out
 
 
@@ -45,20 +54,24 @@ CONFIGS = {
 }
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--scenes", nargs="+", default=["cornell-box", "dragon"])
+    ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
     ap.add_argument("--configs", nargs="+", default=None, help="subset of config names (substring match)")
     ap.add_argument("--device", default=None)
     ap.add_argument("--json", default=None)
-    a = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="32x32 / 32x24, 0.3 s per render, 1 seed (the script "
+                    "works; the numbers mean nothing)")
+    a = ap.parse_args(argv)
+    if a.quick:
+        a.seconds, a.seeds = 0.3, 1
     ctx = pp.get_context(a.device)
     print(f"device: {ctx.info.label}")
     print(f"date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, load {os.getloadavg()[0]:.1f}")
     print(f"command: python {' '.join(sys.argv)}")
-    refs = references()
+    refs = references(a.scenes, a.quick)
     rows = []
     print("| scene | method | seconds | S | relMSE median [min, max] | caustic-crop relMSE median [min, max] | ref noise relMSE |")
     print("|---|---|---|---|---|---|---|")

@@ -3,6 +3,7 @@ new lens perturbation (lens="new", kernels/pmc/perturb_lens_new.h), per perturba
 the mutation rate.
 
     python benchmarks/bench_lens.py [--device D] [--seconds 20] [--scenes cornell-box dragon]
+    python benchmarks/bench_lens.py --quick --scenes cornell-box dragon room   # tiny, 0.3 s: the script works
 
 Each (scene, lens) pair renders pmc-er-e for about --seconds with the same seed and settings; the numbers are
 the driver's own statistics (stats["perturbations"], stats["path_classes"]). valid = proposals that gave a
@@ -20,14 +21,15 @@ from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
 from pyrender_pmc.scene.device import DeviceScene
 
 REPO = Path(__file__).resolve().parents[1]
-SCENES = {"cornell-box": (REPO / "scenes/cornell-box/cornell-box.json", (128, 128)),
-          "dragon": (REPO / "scenes/dragon/dragon.json", (160, 120)),
-          "room": (REPO / "scenes/room/room.pbrt", (160, 90))}
+# scene file, resolution, --quick resolution
+SCENES = {"cornell-box": (REPO / "scenes/cornell-box/cornell-box.json", (128, 128), (32, 32)),
+          "dragon": (REPO / "scenes/dragon/dragon.json", (160, 120), (32, 24)),
+          "room": (REPO / "scenes/room/room.pbrt", (160, 90), (32, 18))}
 
 
-def run(ds, lens, seconds, radii=None):
+def run(ds, lens, seconds, radii=None, population=5000):
     extra = {"radii": tuple(radii)} if radii else {}
-    p = PMCERE(ds, PMCSettings(population=5000, mutations=20, lens=lens, **extra), seed=2)
+    p = PMCERE(ds, PMCSettings(population=population, mutations=20, lens=lens, **extra), seed=2)
     p.run(deadline=time.perf_counter() + seconds)
     return p.stats
 
@@ -41,21 +43,27 @@ def rows(stats):
         yield f"class {name}", d["mutations"], d["valid"] / t, d["accepted"] / t, d["mean_displacement_px"]
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default=None)
     ap.add_argument("--seconds", type=float, default=20.0)
-    ap.add_argument("--scenes", nargs="*", default=["cornell-box", "dragon"])
+    ap.add_argument("--scenes", nargs="*", default=["cornell-box", "dragon"], choices=list(SCENES))
     ap.add_argument("--new-radii", nargs="*", type=float, default=None,
                     help="radii for lens='new' only (default: the same as Veach's, the settings' default)")
-    a = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="tiny images, population 500, 0.3 s per lens (the "
+                    "script works; the numbers mean nothing)")
+    a = ap.parse_args(argv)
+    population, warm_seconds = (500, 0.2) if a.quick else (5000, 1.0)
+    if a.quick:
+        a.seconds = 0.3
     ctx = pp.get_context(a.device)
     print(f"device: {ctx.info.label}")
     print(f"date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, load {os.getloadavg()[0]:.1f}")
     print(f"command: python benchmarks/bench_lens.py --seconds {a.seconds:g} --scenes {' '.join(a.scenes)}"
           + (f" --new-radii {' '.join(f'{r:g}' for r in a.new_radii)}" if a.new_radii else ""))
     for name in a.scenes:
-        path, res = SCENES[name]
+        path, full_res, quick_res = SCENES[name]
+        res = quick_res if a.quick else full_res
         if not path.exists():
             print(f"skip {name}: {path} missing")
             continue
@@ -64,12 +72,13 @@ def main():
         except pp.SceneError as e:
             print(f"skip {name}: {e}")
             continue
-        PMCERE(ds, PMCSettings(population=500, mutations=4), seed=1).run(deadline=time.perf_counter() + 1)  # build kernels
+        PMCERE(ds, PMCSettings(population=500, mutations=4), seed=1).run(
+            deadline=time.perf_counter() + warm_seconds)  # build kernels
         print(f"\n### {name} {res[0]}x{res[1]}\n")
         print("| lens | row | proposals | valid | acc | disp px |")
         print("|---|---|---|---|---|---|")
         for lens in ("veach", "new"):
-            st = run(ds, lens, a.seconds, a.new_radii if lens == "new" else None)
+            st = run(ds, lens, a.seconds, a.new_radii if lens == "new" else None, population)
             for r in rows(st):
                 print(f"| {lens} | {r[0]} | {r[1]} | {r[2]:.1%} | {r[3]:.1%} | {r[4]:.2f} |")
             rate = st["mutations_tried"] / max(st["seconds"]["mutation"], 1e-9)

@@ -2,6 +2,7 @@
 rays/s on the same scene and device (target: mutation rays/s >= 0.7x path-tracer rays/s).
 
     python benchmarks/bench_pmc.py [--device D] [--repeats 5]
+    python benchmarks/bench_pmc.py --quick      # tiny images, population 500, 1 repeat: the script works
 
 Both warm (kernels built, one untimed warm-up); median of the repeats. Rays counted by the kernels
 (closest-hit and shadow rays alike).
@@ -20,8 +21,9 @@ from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
 from pyrender_pmc.scene.device import DeviceScene
 
 REPO = Path(__file__).resolve().parents[1]
-SCENES = [("cornell-box", REPO / "scenes/cornell-box/cornell-box.json", (128, 128)),
-          ("dragon", REPO / "scenes/dragon/dragon.json", (160, 120))]
+# (name, scene file, resolution, --quick resolution)
+SCENES = [("cornell-box", REPO / "scenes/cornell-box/cornell-box.json", (128, 128), (32, 32)),
+          ("dragon", REPO / "scenes/dragon/dragon.json", (160, 120), (32, 24))]
 
 
 def bench_pt(ds, spp, repeats):
@@ -63,17 +65,23 @@ def bench_mutations(ds, settings, steps, repeats):
     return np.median(np.array(res), axis=0), kinds, st["not_perturbable"] / max(st["mutations_tried"], 1)
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default=None)
     ap.add_argument("--repeats", type=int, default=5)
-    a = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="tiny images, population 500, one repeat of one step "
+                    "(the script works; the numbers mean nothing)")
+    a = ap.parse_args(argv)
+    population, pt_spp, steps = (500, 1, 1) if a.quick else (5000, 4, 3)
+    if a.quick:
+        a.repeats = 1
     ctx = pp.get_context(a.device)
     print(f"device: {ctx.info.label}")
     print(f"date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, load {os.getloadavg()[0]:.1f}")
     print("| scene | resolution | PT Mrays/s | PT Msamples/s | mutation Mrays/s | Mmutations/s | rays/mutation | ratio (target 0.7) | lens acc | caustic acc | not perturbable |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for name, path, res in SCENES:
+    for name, path, full_res, quick_res in SCENES:
+        res = quick_res if a.quick else full_res
         if not path.exists():
             continue
         try:
@@ -82,9 +90,9 @@ def main():
             print(f"skip {name}: {e}")
             continue
         ds = DeviceScene(sc, ctx, resolution=res)
-        pt_rays, pt_samples = bench_pt(ds, spp=4, repeats=a.repeats)
+        pt_rays, pt_samples = bench_pt(ds, spp=pt_spp, repeats=a.repeats)
         (m_rays, m_rate, rpm), kinds, np_frac = bench_mutations(
-            ds, PMCSettings(population=5000, mutations=20, n_uniform=16), steps=3, repeats=a.repeats)
+            ds, PMCSettings(population=population, mutations=20, n_uniform=16), steps=steps, repeats=a.repeats)
         ratio = m_rays / pt_rays
         print(f"| {name} | {res[0]}x{res[1]} | {pt_rays / 1e6:.2f} | {pt_samples / 1e6:.3f} | {m_rays / 1e6:.2f} | "
               f"{m_rate / 1e6:.3f} | {rpm:.2f} | {ratio:.2f}x ({'met' if ratio >= 0.7 else 'NOT met'}) | "

@@ -2,6 +2,11 @@
 
     python benchmarks/bench_pt.py [--spp 64] [--runs 5] [--res 256] [--variant llvm_ad_rgb] [--profile]
                                   [--device 0:0] [--kernels DIR ...]
+    python benchmarks/bench_pt.py --quick        # 16x16, 2 spp, 1 run: the script works (numbers mean nothing)
+
+Mitsuba's variant: --variant, else the first of llvm_ad_rgb, scalar_rgb that renders here
+(pyrender_pmc.interop.mitsuba.choose_variant); without Mitsuba, or without a variant that renders, its
+rows are left out and the reason printed.
 
 Canonical Cornell box (scenes/cornell-box/cornell-box.json: max_segments 32, rr_start 5 = Mitsuba's
 max_depth 32, rr_depth 5) at 256x256. Both renderers are warmed first (our kernels built and the BVH
@@ -117,12 +122,24 @@ def _bench_ours_defines(scene, res, spp, runs, max_segments, defines):
     return med, med, float("nan"), ctx.info.label
 
 
-def bench_mitsuba(scene, res, spp, runs, variant, max_depth=None):
-    """(median wall s, variant, device label) or None when Mitsuba is missing."""
+def usable_mitsuba(variant):
+    """(variant, None) of a Mitsuba variant that renders here (``variant``, or the first usable default), or
+    (None, why) when Mitsuba is missing or no such variant renders."""
     try:
-        import mitsuba as mi
+        import mitsuba  # noqa: F401
     except ImportError:
+        return None, "mitsuba is not installed (pip install mitsuba)"
+    from pyrender_pmc.interop import mitsuba as pm
+    v, why = pm.choose_variant(variant)
+    return (v, None) if v is not None else (None, why)
+
+
+def bench_mitsuba(scene, res, spp, runs, variant, max_depth=None):
+    """(median wall s, variant, device label) or None when Mitsuba is missing or cannot render here."""
+    variant, _ = usable_mitsuba(variant)
+    if variant is None:
         return None
+    import mitsuba as mi
     from pyrender_pmc.interop import mitsuba as pm
     if max_depth is not None:
         import copy
@@ -162,10 +179,11 @@ def ours_runner(scene, res, spp, root=None):
 
 
 def mitsuba_runner(scene, res, spp, variant):
-    try:
-        import mitsuba as mi
-    except ImportError:
+    """One warm Mitsuba render per call, or None when Mitsuba cannot render here (usable_mitsuba says why)."""
+    variant, _ = usable_mitsuba(variant)
+    if variant is None:
         return None
+    import mitsuba as mi
     from pyrender_pmc.interop import mitsuba as pm
     ms = pm.load(scene, resolution=(res, res), spp=spp, variant=variant)
     pm.render(ms, spp=spp, seed=999)        # warm: JIT trace + compile
@@ -203,11 +221,15 @@ def main(argv=None):
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--res", type=int, default=256)
-    ap.add_argument("--variant", default="llvm_ad_rgb")
+    ap.add_argument("--variant", default=None, help="Mitsuba variant (default: the first of llvm_ad_rgb, "
+                    "scalar_rgb that renders here)")
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--device", default=None)
     ap.add_argument("--kernels", action="append", default=[], metavar="DIR")
+    ap.add_argument("--quick", action="store_true", help="16x16, 2 spp, 1 run: the script works, not numbers")
     a = ap.parse_args(argv)
+    if a.quick:
+        a.res, a.spp, a.runs = 16, 2, 1
     global DEVICE
     DEVICE = a.device
     scene = pyrender_pmc.load_scene(SCENE)
@@ -221,6 +243,8 @@ def main(argv=None):
     mrun = mitsuba_runner(scene, a.res, a.spp, a.variant)
     if mrun is not None:
         runners.append(("mitsuba path", mrun))
+    else:
+        print(f"Mitsuba left out: {usable_mitsuba(a.variant)[1]}")
     med = interleaved(runners, a.runs)
     print(f"load average {la0:.2f} (start) -> {os.getloadavg()[0]:.2f} (end); runs interleaved round-robin")
     print(f"{'renderer':<14} {'wall s':>7} {'Ms/s wall':>10} {'Ms/s kernel':>12} {'Ms/CPU-s':>9} {'rays/sample':>12}  device")

@@ -2,6 +2,7 @@
 
     python benchmarks/bench_rays.py [--size 1024] [--random 1048576] [--repeat 5] [--stats] [--hot]
                                     [--meshes 100k,1m]
+    python benchmarks/bench_rays.py --quick      # meshes from 5000 dragon faces, 64x64 + 4096 rays, 1 repeat
 
 Coherent primary rays: a pinhole camera framing the mesh, size x size pixels. Incoherent rays: origins
 uniform in the bounding box, directions uniform on the sphere. Warm timings (kernel built, BVH and rays
@@ -64,7 +65,7 @@ def embree_scene(pos):
     return sc
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", type=int, default=1024)
     ap.add_argument("--random", type=int, default=1 << 20)
@@ -74,7 +75,11 @@ def main():
     ap.add_argument("--hot", action="store_true",
                     help="profile aid: every ray repeated 64 times in a row (data hot in cache), to split "
                          "the time into compute and memory stalls")
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="small stand-in meshes, 64x64 primary and 4096 random "
+                    "rays, one repeat (the script works; the numbers mean nothing)")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.size, args.random, args.repeat = 64, 4096, 1
     ctx = get_context()
     try:
         import embreex  # noqa: F401
@@ -83,7 +88,7 @@ def main():
         have_embree = False
         print("embreex not installed (pip install embreex): Embree columns skipped")
     rows, prof = [], []
-    for name, pos in meshes(tuple(args.meshes.split(","))):
+    for name, pos in meshes(tuple(args.meshes.split(",")), quick=args.quick):
         bvh = build_bvh(pos, cache_dir=False)
         rc = RayCaster(ctx, bvh)
         sc = embree_scene(pos) if have_embree else None

@@ -10,32 +10,46 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-MESHES = REPO.parent / "shared" / "scenes" / "meshes"
+MESHES = REPO / "scenes" / "dragon"          # the vendored Stanford dragon (scenes/dragon/README.md)
+QUICK_TRIANGLES = 5000                       # --quick: the dragon's first 5000 faces stand in for it
 sys.path.insert(0, str(REPO))
 
 
+def _dragon(quick=False):
+    import trimesh
+    m = trimesh.load(MESHES / "stanford_dragon_100k.ply", force="mesh", process=False)
+    if quick:
+        m = trimesh.Trimesh(m.vertices, m.faces[:QUICK_TRIANGLES], process=False)
+    return m
+
+
 def load_positions(name: str) -> np.ndarray:
-    """(T, 3, 3) float32 triangle corners of a mesh in ../shared/scenes/meshes."""
+    """(T, 3, 3) float32 triangle corners of a mesh in scenes/dragon."""
     import trimesh
     m = trimesh.load(MESHES / name, force="mesh", process=False)
     return m.vertices[m.faces].astype(np.float32)
 
 
-def dragon_1m() -> tuple:
-    """~1M triangles: the 100k dragon subdivided once (400k), then its first 200k faces once more."""
-    import trimesh
-    m = trimesh.load(MESHES / "stanford_dragon_100k.ply", force="mesh", process=False)
-    m = m.subdivide()
+def dragon_1m(quick=False) -> tuple:
+    """~1M triangles: the 100k dragon subdivided once (400k), then its first 200k faces once more (quick:
+    the same from the first QUICK_TRIANGLES faces, ~50k)."""
+    m = _dragon(quick).subdivide()
     m = m.subdivide(face_index=np.arange(len(m.faces) // 2))
-    return "dragon 100k subdivided to ~1M", m.vertices[m.faces].astype(np.float32)
+    label = f"dragon {QUICK_TRIANGLES} faces subdivided (quick)" if quick else "dragon 100k subdivided to ~1M"
+    return label, m.vertices[m.faces].astype(np.float32)
 
 
-def meshes(which=("100k", "1m")):
+def meshes(which=("100k", "1m"), quick=False):
+    """(label, (T, 3, 3) positions) of the benchmark meshes: "100k" the dragon, "1m" it subdivided to ~1M
+    triangles; ``quick``: both made from the dragon's first QUICK_TRIANGLES faces instead (the scripts work;
+    the numbers mean nothing)."""
     out = []
     if "100k" in which:
-        out.append(("stanford_dragon_100k", load_positions("stanford_dragon_100k.ply")))
+        m = _dragon(quick)
+        out.append((f"stanford_dragon_100k first {QUICK_TRIANGLES} faces (quick)" if quick else
+                    "stanford_dragon_100k", m.vertices[m.faces].astype(np.float32)))
     if "1m" in which:
-        out.append(dragon_1m())
+        out.append(dragon_1m(quick))
     return out
 
 

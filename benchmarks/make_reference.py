@@ -102,6 +102,9 @@ def main(argv=None):
         secs = min(secs, a.max_hours * 3600) if secs is not None else a.max_hours * 3600
     if a.spp is None and secs is None and a.image_rse is None and a.pixel_rse is None:
         raise SystemExit("give a stop: --spp, --seconds/--max-hours, --image-rse or --pixel-rse")
+    if (a.window or a.caustic_crop) and not any(w in a.name for w in WINDOW_NAME_WORDS):
+        raise SystemExit(f"--name {a.name!r}: a window reference's name must say it is one (contain "
+                         f"{' or '.join(map(repr, WINDOW_NAME_WORDS))}, e.g. {a.name}_caustic_crop)")
     scene_path = Path(a.scene)
     scene = pp.load_scene(scene_path)
     res = tuple(int(x) for x in a.resolution.lower().split("x")) if a.resolution else None
@@ -123,9 +126,6 @@ def main(argv=None):
             meta["window"] = list(check_window([int(v) for v in a.window.split(",")], ds.width, ds.height))
         except ValueError:
             raise SystemExit(f"--window {a.window!r}: expected four integers x0,y0,x1,y1")
-    if meta.get("window") is not None and not any(w in a.name for w in WINDOW_NAME_WORDS):
-        raise SystemExit(f"--name {a.name!r}: a window reference's name must say it is one (contain "
-                         f"{' or '.join(map(repr, WINDOW_NAME_WORDS))}, e.g. {a.name}_caustic_crop)")
     if stem.with_suffix(".npz").exists():
         if not a.resume:
             raise SystemExit(f"{stem.with_suffix('.npz')} exists: pass --resume to continue it (a new seed), "

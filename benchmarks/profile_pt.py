@@ -3,6 +3,7 @@
     python benchmarks/profile_pt.py [--spp 4] [--runs 5] [--res 256] [--platforms 0,1]
         [--local none,8,16,32,64,128] [--define NAME=VALUE ...] [--variant NAME=DIR ...]
         [--max-segments N] [--check]
+    python benchmarks/profile_pt.py --quick --check    # 16x16, 1 spp, 1 round: the script works
 
 Every configuration (platform x kernel source x defines x local size) is built and warmed once, then
 the configurations are timed round-robin, `--runs` rounds of one launch of `--spp` samples per pixel,
@@ -95,7 +96,11 @@ def main(argv=None):
     ap.add_argument("--max-segments", type=int, default=None)
     ap.add_argument("--check", action="store_true")
     ap.add_argument("--no-committed", action="store_true", help="leave the committed kernel out (e.g. under perf)")
+    ap.add_argument("--quick", action="store_true", help="16x16, 1 spp, 1 round (the script works; the numbers "
+                    "mean nothing)")
     a = ap.parse_args(argv)
+    if a.quick:
+        a.res, a.spp, a.runs = 16, 1, 1
     scene = pyrender_pmc.load_scene(SCENE)
     srcs = [] if a.no_committed else [("committed", None, {})]
     for v in a.variant:

@@ -6,6 +6,8 @@ highest geometric mean of Eff/PT over box, dragon and room; benchmarks/RESULTS.m
 2-seed box pick of this search lost there).
 
     python benchmarks/search_preset.py --scenes cornell-box dragon --seconds 30 --seeds 2 --out /tmp/search
+    python benchmarks/search_preset.py --quick --out /tmp/q     # table1's quick sizes, 0.3 s, 1 seed, 3
+                                                                # candidates (PT, E, one +Reg): the script works
 """
 from __future__ import annotations
 
@@ -45,23 +47,31 @@ CANDIDATES = {
     "LensReg direct nu4": dict(pt_classes=("emitter", "direct"), n_uniform=4, lens="new",
                                regeneration="variance+caustics", caustic_weights="balance"),
 }
+QUICK_CANDIDATES = ("PT", "E", "LensReg direct nu4")     # --quick: PT, the default, the regeneration branch
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--scenes", nargs="+", default=["cornell-box", "dragon"])
-    ap.add_argument("--candidates", nargs="+", default=list(CANDIDATES))
+    ap.add_argument("--scenes", nargs="+", default=["cornell-box", "dragon"], choices=list(T.SCENES))
+    ap.add_argument("--candidates", nargs="+", default=None, choices=list(CANDIDATES),
+                    help="default: all (--quick: %s)" % ", ".join(QUICK_CANDIDATES))
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--out", default="/tmp/search_preset")
+    ap.add_argument("--quick", action="store_true", help="table1's --quick resolutions, 0.3 s, 1 seed, the "
+                    "QUICK_CANDIDATES (the script works; the numbers mean nothing)")
     a = ap.parse_args(argv)
+    if a.candidates is None:
+        a.candidates = list(QUICK_CANDIDATES if a.quick else CANDIDATES)
+    if a.quick:
+        a.seconds, a.seeds = 0.3, 1
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     results = dict(meta=dict(command="python " + " ".join(sys.argv), commit=T._commit(), load=os.getloadavg()[0],
                              device=pp.get_context().info.label, date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())),
                    rows=[])
     for scene_name in a.scenes:
-        st = T.scene_settings(scene_name, False, 1.0, dict(seconds=a.seconds))
+        st = T.scene_settings(scene_name, a.quick, 1.0, dict(seconds=a.seconds))
         scene = pp.load_scene(REPO / T.SCENES[scene_name])
         ref_mean, ref_var, ref_desc = T.find_reference(T.SCENES[scene_name], st["resolution"])
         s = metrics.display_scale_from_reference(ref_mean)

@@ -1,7 +1,8 @@
 """benchmarks/table1.py --quick end to end (issue 10): every column and file, seeds and options recorded, and
-one recorded run reproduced from the JSON. The smoke test runs the box only (one seed, equal work, ~15 s on
-2 cores); the full one runs the whole --quick pipeline as CI should (3 scenes, both modes, 2 seeds: 94 s on 2
-shared cores at load 6; mark it slow if CI time gets tight)."""
+one recorded run reproduced from the JSON; report.py and analyse_errors.py on its output; the reference
+lookup (never a window reference, issue 17). The quick run (a subprocess, as a user runs it) covers every
+scene in both modes with one seed and 0.2 s equal-time budgets; the slow one is the whole --quick pipeline
+(2 seeds, 1.5 s budgets). The other benchmark scripts' quick forms: tests/test_benchmarks_quick.py."""
 import importlib.util
 import json
 import subprocess
@@ -122,20 +123,55 @@ def test_find_reference_never_takes_a_window_reference(tmp_path):
     assert mean.shape == (6, 8, 3) and desc["path"].endswith("d.npz") and desc["spp"] == 0
 
 
-def test_table1_quick_smoke(tmp_path):
-    """Box only, one seed, equal work: table, JSON, files, report and a rerun from the recorded options."""
-    t1 = _load("table1")
-    out = tmp_path / "t1"
-    rc = t1.main(["--quick", "--scenes", "cornell-box", "--mode", "equal-work", "--seeds", "1",
-                  "--out", str(out)])
-    assert rc == 0
-    res = check_output(out, ["cornell-box"], ["equal-work"], 1)
-    check_rerun(t1, out, res)
-    rep = _load("report")
-    p = rep.report(out)
-    text = p.read_text()
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    """benchmarks/table1.py --quick as a user runs it, in a subprocess, on every scene and in both modes (one
+    seed; equal time at 0.2 s): (OUT, stdout). Shared by the table1, report.py and analyse_errors.py tests."""
+    out = tmp_path_factory.mktemp("table1") / "t1"
+    r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "table1.py"), "--quick", "--mode", "both",
+                        "--seeds", "1", "--seconds", "0.2", "--out", str(out)], cwd=out.parent, capture_output=True,
+                       text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return out, r.stdout
+
+
+def test_table1_quick_smoke(quick_run):
+    """Every scene, both modes, one seed: table, JSON, files, and a rerun from the recorded options."""
+    out, stdout = quick_run
+    res = check_output(out, list(_load("table1").SCENES), ["equal-work", "equal-time"], 1)
+    assert "pipeline test" in stdout
+    assert not any(e.get("skipped") for e in res["scenes"]), [e.get("skipped") for e in res["scenes"]]
+    check_rerun(_load("table1"), out, res)
+
+
+def test_report_quick(quick_run, tmp_path):
+    """benchmarks/report.py on the quick output: the sections, and every image it links exists."""
+    import re
+    out, _ = quick_run
+    r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "report.py"), str(out)], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    text = (out / "report.md").read_text()
     assert "Acceptance and success rates" in text and "β maps and seed counts" in text
     assert "| E | lens |" in text
+    for sc in _load("table1").SCENES:
+        assert f"## {sc}, equal-work" in text and f"## {sc}, equal-time" in text, sc
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert links and all((out / p).is_file() for p in links), [p for p in links if not (out / p).is_file()]
+    if importlib.util.find_spec("matplotlib") is None:
+        assert "matplotlib is not installed" in text
+
+
+def test_analyse_errors_quick(quick_run, tmp_path):
+    """benchmarks/analyse_errors.py on the quick output: a row per scene and method in each mode."""
+    out, _ = quick_run
+    for mode in ("equal-work", "equal-time"):
+        r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "analyse_errors.py"), str(out), "--mode", mode],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+        for sc in _load("table1").SCENES:
+            part = r.stdout.split(f"## {sc}\n", 1)[1].split("## ", 1)[0]
+            assert all(f"| {m} |" in part for m in _load("table1").METHODS), (mode, sc, part)
 
 
 @pytest.mark.slow
