@@ -40,10 +40,12 @@ resolution), Eff = 1/(Time x Err). Eff ratios vs E and vs PT are computed **per 
 against seed i of E / PT) and reported as the median with the 5-95 % percentile interval of those per-seed
 ratios (numpy linear interpolation; with 3 seeds that is close to the range).
 
-References: ``benchmarks/references/*.json`` whose ``scene`` is the scene file and whose resolution is the
-benchmark resolution or an integer multiple of it (box-filtered down: mean of the k x k block, variance of
-the mean / k^2); for the box also ``tests/references/cbox_pt_256`` (2048 spp at 256^2). The one with the most
-samples per benchmark pixel wins. A run whose Err is not at least 10x the reference's own expected noise
+References: the **whole-image** references of ``benchmarks/references`` and ``tests/references`` (for the box
+``tests/references/cbox_pt_256``, 2048 spp at 256^2) whose ``scene`` is the scene file and whose resolution is
+the benchmark resolution or an integer multiple of it (box-filtered down: mean of the k x k block, variance of
+the mean / k^2); the one with the most samples per benchmark pixel wins. A window reference (record field
+``window``, e.g. ``dragon_160_caustic_crop``: a crop of the image, whose record holds the whole image's
+resolution) is never one of them (pyrender_pmc.reference.stored_references / load_whole_image_reference). A run whose Err is not at least 10x the reference's own expected noise
 contribution (metrics.reference_noise_ok) is **refused**: its status says so and names the
 make_reference.py command. ``--quick`` keeps such rows (status ``ok (reference noisy)``: pipeline, not
 numbers) and, for a scene without a stored reference, renders a quick PT reference on the fly and says so.

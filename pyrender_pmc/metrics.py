@@ -9,9 +9,9 @@
 
 **What this reconstructs, and what could not be checked.** Lai et al.'s Table 1 reports "Err" and
 "Eff" under "the perceptually-based mean squared efficiency (P-Eff) metric defined in [13]" (Fan's PhD
-thesis, UW-Madison 2006). The thesis body was **not reachable** (docs: /work/shared/notes/mcmc-background.md
-§0 and §3.2), so the exact definition is unknown. This module implements the reconstruction the notes
-recommend and the issue asks for:
+thesis, UW-Madison 2006). The thesis body was **not reachable** (the project's background notes,
+mcmc-background.md §0 and §3.2, kept outside this repository), so the exact definition is unknown.
+This module implements the reconstruction the notes recommend and the issue asks for:
 
     Err  = mean over pixels of ( s·(Y − Y_ref) / tvi(s·Y_ref) )²        (perceptual_error)
     Eff  = 1 / (Time × Err)                                             (efficiency)

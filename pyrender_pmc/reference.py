@@ -76,7 +76,7 @@ class ReferenceState:
 
 def new_state(width: int, height: int, meta: dict) -> ReferenceState:
     """An empty reference of a width x height image, or of the pixel window meta["window"] = [x0, y0, x1,
-    y1] of it alone (a crop reference: its arrays are the window's size; metrics.pool_references adds it
+    y1] of it alone (a window reference: its arrays are the window's size; pool_references adds it
     to a whole-image reference of the same scene)."""
     if meta.get("window") is not None:
         from .integrators.path import check_window
@@ -138,11 +138,25 @@ def pixel_median_rse(st: ReferenceState) -> float:
 
 # ------------------------------------------------------------------------------------------ files
 
-def _paths(stem):
-    stem = Path(stem)
-    if stem.suffix.lower() in (".npz", ".json", ".exr"):
-        stem = stem.with_suffix("")
+def _stem(path) -> Path:
+    """NAME of NAME, NAME.npz, NAME.json, NAME.exr or NAME_var.exr."""
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix.lower() in (".npz", ".exr", ".json") else p
+    if stem.name.endswith("_var") and p.suffix.lower() == ".exr":
+        stem = stem.with_name(stem.name[:-4])
+    return stem
+
+
+def _paths(path):
+    stem = _stem(path)
     return stem, stem.with_suffix(".npz"), stem.with_suffix(".json")
+
+
+def _read_record(meta_p: Path) -> dict:
+    try:
+        return json.loads(meta_p.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise PyrenderPMCError(f"{meta_p}: cannot read the reference record: {e}") from None
 
 
 def read_state(stem) -> ReferenceState:
@@ -156,10 +170,7 @@ def read_state(stem) -> ReferenceState:
             s, s2, spp, nf = z["sum"], z["sum2"], int(z["spp"]), int(z["nonfinite"])
     except (OSError, KeyError, ValueError) as e:
         raise PyrenderPMCError(f"{npz}: not a reference file ({e})") from None
-    try:
-        meta = json.loads(meta_p.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise PyrenderPMCError(f"{meta_p}: cannot read the reference record: {e}") from None
+    meta = _read_record(meta_p)
     if meta.get("spp") != spp:
         raise PyrenderPMCError(f"{meta_p}: field 'spp' is {meta.get('spp')!r} but {npz} holds {spp} spp "
                                "(the pair is out of step)")
@@ -320,21 +331,6 @@ class Reference:
         """'the whole WxH image' or 'window (x0, y0, x1, y1) of the WxH image' (for messages)."""
         w, h = self.image_resolution
         return f"the whole {w}x{h} image" if self.window is None else f"window {self.window} of the {w}x{h} image"
-
-
-def _stem(path) -> Path:
-    p = Path(path)
-    stem = p.with_suffix("") if p.suffix.lower() in (".npz", ".exr", ".json") else p
-    if stem.name.endswith("_var") and p.suffix.lower() == ".exr":
-        stem = stem.with_name(stem.name[:-4])
-    return stem
-
-
-def _read_record(meta_p: Path) -> dict:
-    try:
-        return json.loads(meta_p.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise PyrenderPMCError(f"{meta_p}: cannot read the reference record: {e}") from None
 
 
 def _load_exr_pair(path, stem: Path) -> Reference:
