@@ -95,8 +95,9 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
-def main(argv=None):
-    a = parse_args(argv)
+def stop_seconds(a):
+    """This run's time cap in seconds (--seconds, --max-hours: the smaller), or None; SystemExit without any
+    stop, or for a window reference whose name does not say so."""
     secs = a.seconds
     if a.max_hours is not None:
         secs = min(secs, a.max_hours * 3600) if secs is not None else a.max_hours * 3600
@@ -105,14 +106,12 @@ def main(argv=None):
     if (a.window or a.caustic_crop) and not any(w in a.name for w in WINDOW_NAME_WORDS):
         raise SystemExit(f"--name {a.name!r}: a window reference's name must say it is one (contain "
                          f"{' or '.join(map(repr, WINDOW_NAME_WORDS))}, e.g. {a.name}_caustic_crop)")
-    scene_path = Path(a.scene)
-    scene = pp.load_scene(scene_path)
-    res = tuple(int(x) for x in a.resolution.lower().split("x")) if a.resolution else None
-    from pyrender_pmc.device import get_context
-    from pyrender_pmc.scene.device import DeviceScene
-    ctx = get_context(a.device)
-    ds = DeviceScene(scene, ctx, resolution=res)
-    stem = Path(a.out) / a.name
+    return secs
+
+
+def record_of(a, scene_path: Path, scene, ds) -> dict:
+    """The reference's record: scene, its sha256, the whole image's resolution, the path-length settings, and
+    the window of a window reference."""
     meta = {"scene": _rel(scene_path), "scene_sha256": R.scene_digest(scene_path),
             "resolution": [ds.width, ds.height], "max_segments": scene.max_segments, "rr_start": scene.rr_start,
             "method": "pt"}
@@ -126,21 +125,26 @@ def main(argv=None):
             meta["window"] = list(check_window([int(v) for v in a.window.split(",")], ds.width, ds.height))
         except ValueError:
             raise SystemExit(f"--window {a.window!r}: expected four integers x0,y0,x1,y1")
+    return meta
+
+
+def open_state(a, stem: Path, meta: dict, ds):
+    """(state, seed): the stored reference to continue (--resume; its record must match ``meta``) or a new
+    one, and this run's seed (--seed, else one more than the largest used, 1 for a new reference)."""
     if stem.with_suffix(".npz").exists():
         if not a.resume:
             raise SystemExit(f"{stem.with_suffix('.npz')} exists: pass --resume to continue it (a new seed), "
                              "or choose another --name")
         st = R.read_state(stem)
         R.check_compatible(st, meta, str(stem.with_suffix(".json")))
-        seed = a.seed if a.seed is not None else max(st.seeds() or [0]) + 1
-    else:
-        if a.resume:
-            raise SystemExit(f"--resume: {stem.with_suffix('.npz')} does not exist")
-        st = R.new_state(ds.width, ds.height, meta)
-        seed = a.seed if a.seed is not None else 1
-    run_meta = {"device": ctx.info.label, "commit": _commit(),
-                "command": " ".join(shlex.quote(x) for x in [sys.executable, *sys.argv])}
+        return st, a.seed if a.seed is not None else max(st.seeds() or [0]) + 1
+    if a.resume:
+        raise SystemExit(f"--resume: {stem.with_suffix('.npz')} does not exist")
+    return R.new_state(ds.width, ds.height, meta), a.seed if a.seed is not None else 1
 
+
+def progress_bar(a):
+    """(tqdm bar or None, progress(k, state) for render_run)."""
     bar = None
     if not a.no_progress:
         from tqdm import tqdm
@@ -151,7 +155,24 @@ def main(argv=None):
             bar.set_postfix_str(f"total {s.spp} spp, image rse {R.image_mean_rse(s):.2e}, "
                                 f"pixel median rse {R.pixel_median_rse(s):.2e}", refresh=False)
             bar.update(k)
+    return bar, progress
 
+
+def main(argv=None):
+    a = parse_args(argv)
+    secs = stop_seconds(a)
+    scene_path = Path(a.scene)
+    scene = pp.load_scene(scene_path)
+    res = tuple(int(x) for x in a.resolution.lower().split("x")) if a.resolution else None
+    from pyrender_pmc.device import get_context
+    from pyrender_pmc.scene.device import DeviceScene
+    ctx = get_context(a.device)
+    ds = DeviceScene(scene, ctx, resolution=res)
+    stem = Path(a.out) / a.name
+    st, seed = open_state(a, stem, record_of(a, scene_path, scene, ds), ds)
+    run_meta = {"device": ctx.info.label, "commit": _commit(),
+                "command": " ".join(shlex.quote(x) for x in [sys.executable, *sys.argv])}
+    bar, progress = progress_bar(a)
     try:
         R.render_run(st, ds, seed, spp=a.spp, seconds=secs, chunk=a.chunk, target_image_rse=a.image_rse,
                      target_pixel_rse=a.pixel_rse, min_spp=a.min_spp, progress=progress,
