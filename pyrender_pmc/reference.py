@@ -215,6 +215,30 @@ def check_compatible(st: ReferenceState, meta: dict, label: str):
                                    "or delete the old one on purpose)")
 
 
+def _targets_met(st: ReferenceState, min_spp: int, image_rse, pixel_rse) -> bool:
+    """Both given targets reached (False while below ``min_spp`` spp, or when no target is given)."""
+    if st.spp < min_spp or (image_rse is None and pixel_rse is None):
+        return False
+    ok = True
+    if image_rse is not None:
+        ok &= image_mean_rse(st) <= image_rse
+    if pixel_rse is not None:
+        ok &= pixel_median_rse(st) <= pixel_rse
+    return ok
+
+
+def _add_chunk(st: ReferenceState, dscene, seed: int, first_sample: int, k: int):
+    """k more samples of ``seed``'s sequence from sample ``first_sample`` (of the state's window) added to st."""
+    from .integrators.path import PathTracer
+    pt = PathTracer(dscene, seed=seed, first_sample=first_sample, window=st.window)
+    pt.run(k)
+    s, s2, nf, _rays = pt.read_moments()
+    st.sum += s
+    st.sum2 += s2
+    st.spp += k
+    st.nonfinite += nf
+
+
 def render_run(st: ReferenceState, dscene, seed: int, spp=None, seconds=None, chunk: int = 16,
                target_image_rse=None, target_pixel_rse=None, min_spp: int = 16, progress=None,
                on_chunk=None, run_meta=None) -> ReferenceState:
@@ -223,7 +247,6 @@ def render_run(st: ReferenceState, dscene, seed: int, spp=None, seconds=None, ch
     ``min_spp``) are reached. ``on_chunk(st)`` is called after each chunk (the script saves there, so
     Ctrl-C loses at most one chunk); ``progress(k, st)`` after each chunk too. Returns ``st`` (updated)."""
     import time
-    from .integrators.path import PathTracer
     if seed in st.seeds():
         raise PyrenderPMCError(f"seed {seed} was already used by this reference (runs: {st.seeds()}): "
                                "a repeated seed repeats the same samples")
@@ -237,14 +260,7 @@ def render_run(st: ReferenceState, dscene, seed: int, spp=None, seconds=None, ch
     done = 0
 
     def targets_met():
-        if st.spp < min_spp or (target_image_rse is None and target_pixel_rse is None):
-            return False
-        ok = True
-        if target_image_rse is not None:
-            ok &= image_mean_rse(st) <= target_image_rse
-        if target_pixel_rse is not None:
-            ok &= pixel_median_rse(st) <= target_pixel_rse
-        return ok
+        return _targets_met(st, min_spp, target_image_rse, target_pixel_rse)
 
     while True:
         if spp is not None and done >= spp:
@@ -254,13 +270,7 @@ def render_run(st: ReferenceState, dscene, seed: int, spp=None, seconds=None, ch
         if targets_met():
             break
         k = chunk if spp is None else min(chunk, spp - done)
-        pt = PathTracer(dscene, seed=seed, first_sample=done, window=st.window)
-        pt.run(k)
-        s, s2, nf, _rays = pt.read_moments()
-        st.sum += s
-        st.sum2 += s2
-        st.spp += k
-        st.nonfinite += nf
+        _add_chunk(st, dscene, seed, done, k)
         done += k
         run["spp"] = done
         run["seconds"] = time.perf_counter() - t0
