@@ -7,7 +7,7 @@ energy pre-pass and the seeds of iterations < s):
   σ²(i,j)  = their per-path luminance variance (sum lum² / n − I²),
   β(i,j)   = σ²(i,j) / tvi(s_d · I(i,j)),
 
-with tvi Ferwerda's photopic threshold-versus-intensity (cd/m², pyrender_pmc.metrics.tvi) and s_d the display scale from radiance to
+with tvi Ferwerda's photopic threshold-versus-intensity (cd/m², pyrender_pmc.perception.tvi) and s_d the display scale from radiance to
 cd/m² (``settings.display_scale``; default: chosen once, at s = 0 from the pre-pass, so that the pre-pass's
 mean luminance maps to 100 cd/m², Hoberock's display maximum). N_variance extra positions are drawn
 multinomially ∝ β (uniformly when β vanishes everywhere); pixel (i,j) gets N_uniform + N_variance(i,j)
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ....metrics import tvi
+from ....perception import tvi
 from .. import constants as K
 from .base import Pool, pixel_seed_batch
 from .stratified import stratified_positions
