@@ -10,8 +10,8 @@ import pytest
 import pyrender_pmc as pp
 from pyrender_pmc import layout
 from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings, Population
-from pyrender_pmc.integrators.pmc import constants as K
-from pyrender_pmc.integrators.pmc.elimination import continue_probabilities, eliminate
+from pyrender_pmc.integrators.pmc import constants
+from pyrender_pmc.integrators.pmc.elimination import continue_probabilities, roulette
 from pyrender_pmc.scene.device import DeviceScene
 
 
@@ -35,7 +35,7 @@ def test_eliminate_keeps_expected_multiplier_given_state(rule):
     state = rng.integers(0, 3, n)
     acc = np.array([0.05, 0.5, 0.97])[state] + 0.02 * rng.random(n)
     m = rng.uniform(0.5, 2.0, n)
-    cont, m2 = eliminate(rule, q, acc, m, rng.random(n), 0.1, 0.95)
+    cont, m2 = roulette(rule, q, acc, m, rng.random(n), 0.1, 0.95)
     c = continue_probabilities(rule, q, acc, 0.1, 0.95)
     assert c.max() < 1.0  # no member is immortal
     for s in range(3):
@@ -78,7 +78,7 @@ def _one_step(ds, v, h, defines=None, Kmut=6):
     p.e_d = 0.01
     out = {}
     img0 = 0.0
-    for cls_name, bit in K.PATH_CLASSES.items():
+    for cls_name, bit in constants.PATH_CLASSES.items():
         sel = h["path_class"] == bit
         if sel.sum() < 5:
             continue

@@ -8,8 +8,9 @@ from scipy import stats
 
 import pyrender_pmc as pp
 from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
-from pyrender_pmc.integrators.pmc import constants as K
-from pyrender_pmc.integrators.pmc.pools import VariancePixelPool, caustic_weights, in_caustic_class, tvi
+from pyrender_pmc.integrators.pmc import constants
+from pyrender_pmc.integrators.pmc.pools import (CausticWeighting, VariancePixelPool, caustic_weights,
+                                               in_caustic_class, tvi)
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
 from test_pmc_lens import CLIGHT, LE, camera_rays, caustic_target, mirror_scene
@@ -88,8 +89,8 @@ def test_variance_pool_default_display_scale_maps_prepass_mean_to_100():
 # ---- the caustics pool -------------------------------------------------------------------------------
 
 def test_caustic_class_signature():
-    sig = lambda n, v1=0, ns=1, em=0: n | (K.PATH_SIG_V1_SPEC * v1) | (ns << K.PATH_SIG_NSPEC_SHIFT) | \
-        (K.PATH_SIG_INTERIOR_EMITTER * em)
+    sig = lambda n, v1=0, ns=1, em=0: n | (constants.PATH_SIG_V1_SPEC * v1) | (ns << constants.PATH_SIG_NSPEC_SHIFT) | \
+        (constants.PATH_SIG_INTERIOR_EMITTER * em)
     got = in_caustic_class([sig(4), sig(3), sig(5, v1=1), sig(6, ns=0), sig(6, em=1), sig(7, ns=3), 0])
     assert got.tolist() == [True, False, False, False, False, True, False]
     assert caustic_weights("constant", 0.0, 100, 1, 50)[:2] == (0.0, 1.0)
@@ -119,7 +120,7 @@ def test_light_pool_alone_equals_the_mirrored_irradiance():
     reps = 12
     imgs = np.zeros((reps, res, res))
     for r in range(reps):
-        b = pool.draw(r, drv)
+        b = pool.draw(drv.draw_context())
         ix, iy = np.floor(b.positions[:, 0]).astype(int), np.floor(b.positions[:, 1]).astype(int)
         np.add.at(imgs[r], (iy, ix), b.W)
     assert pool.stats()["seeds_kept"] > 0
@@ -199,7 +200,7 @@ def seed_measure_images(ds, mode, iterations, seed=3, planted=0.0, monkeypatch=N
     """Per outer iteration, the image the seeds alone estimate: every seed paid f R at its raster point
     (the flush) plus the split classes, divided by N_uniform — the expectation of the chains' deposits."""
     if planted:
-        monkeypatch.setattr(PMCERE, "PLANTED_WEIGHT_ERROR", planted)
+        monkeypatch.setattr(CausticWeighting, "PLANTED_WEIGHT_ERROR", planted)
     d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, caustic_weights=weights,
                                **{**SEED_MEASURE[mode], **extra}), seed=seed)
     d.estimate_mean_energy()
@@ -221,15 +222,15 @@ CAUSTIC = (slice(29, 31), slice(20, 25))   # the caustic under the glass sphere 
 
 
 def _assert_seed_measure_agrees(imgs, ref):
-    K_ = len(imgs)
-    crit = stats.t.isf(1e-4, K_ - 1)
+    n_iter = len(imgs)
+    crit = stats.t.isf(1e-4, n_iter - 1)
     tg = _t(lum(imgs).mean(axis=(1, 2)), lum(ref).mean())
     tc = _t(lum(imgs[:, CAUSTIC[0], CAUSTIC[1]]).mean(axis=(1, 2)), lum(ref[CAUSTIC]).mean())
     # per 8x8 block, over 8 groups of iterations: a single 1-spp iteration of a 4x4 block is so skewed
     # (rare eye-found caustics) that a χ² over t-statistics rejects even the stratified pool; 8x8 blocks
     # of grouped iterations with a Bonferroni bound do not (600 iterations: global ratio 1.0014 variance,
     # 1.0004 stratified)
-    g = lum(imgs).reshape(8, K_ // 8, 4, 8, 4, 8).mean(axis=(1, 3, 5))
+    g = lum(imgs).reshape(8, n_iter // 8, 4, 8, 4, 8).mean(axis=(1, 3, 5))
     rb = lum(ref).reshape(4, 8, 4, 8).mean(axis=(1, 3))
     tb = (g.mean(0) - rb) / (g.std(0, ddof=1) / math.sqrt(8))
     assert abs(tg) < crit, f"whole image t = {tg:.2f}"
@@ -249,13 +250,14 @@ def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
     if "caustics" in mode:
         st = d.pools[-1].stats()
         assert st["light_paths"] == 40 * d.settings.n_caustics and 0 < st["seeds_kept"] <= st["candidates"]
+        cw = d.caustics_pool.weighting
         if weights == "paper":
-            assert d.w_E == d.w_L and d.light_scale > 1
+            assert cw.w_E == cw.w_L and cw.light_scale > 1
         elif weights == "balance":
             eye, light = d.batches[-2], d.batches[-1]
-            assert d.balance and np.all((light.R > 0) & (light.R <= 1)) and np.all(eye.R <= 1)
+            assert cw.per_path and np.all((light.R > 0) & (light.R <= 1)) and np.all(eye.R <= 1)
         else:
-            assert 0 < d.w_E < 1 and d.w_E + d.w_L == pytest.approx(1.0)
+            assert 0 < cw.w_E < 1 and cw.w_E + cw.w_L == pytest.approx(1.0)
 
 
 def test_seed_measure_with_a_variance_cap_equals_the_image(cbox_ref, cbox_ds32):
@@ -271,7 +273,7 @@ def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch, weights):
     imgs, d = seed_measure_images(cbox_ds32, "caustics", 40, planted=0.05, monkeypatch=monkeypatch,
                                   weights=weights)
     if weights == "constant":
-        assert d.w_E + d.w_L == pytest.approx(1.05)
+        assert d.caustics_pool.weighting.w_E + d.caustics_pool.weighting.w_L == pytest.approx(1.05)
     with pytest.raises(AssertionError, match="caustic t"):
         _assert_seed_measure_agrees(imgs, cbox_ref[1])
 
@@ -291,7 +293,7 @@ def _balance_weights_of_stored_paths(d, n_eye_pp=16):
     from pyrender_pmc import layout
     from pyrender_pmc.integrators.pmc.pools import stratified_positions
     pop = d.population
-    b = d.caustics_pool.draw(0, d)
+    b = d.caustics_pool.draw(d.draw_context())
     n = min(b.n, pop.P)
     b.record(np.arange(n), np.arange(n), b.R[:n])
     pop.sync()
@@ -305,11 +307,13 @@ def _balance_weights_of_stored_paths(d, n_eye_pp=16):
     light = (b.R[:n], pop.technique_weights(np.arange(n), *pop.balance), verts()[:n])
     pos = stratified_positions(d.rng, d.width, d.height, np.full(d.n_pixels, n_eye_pp))
     ids = d.new_path_ids(pos.shape[0])
-    _, W, _, _, sig = pop.trace_energies(pos, ids, np.ones(pos.shape[0], np.float32), K.POOL_PIXEL, d.split_mask)
+    _, W, _, _, sig = pop.trace_energies(pos, ids, np.ones(pos.shape[0], np.float32), constants.POOL_PIXEL,
+                                         d.pt_mask)
     wk = pop.last_weights
     sel = np.nonzero(in_caustic_class(sig) & (W > 0))[0][:pop.P]
     assert sel.size > 0
-    pop.record(pos[sel], ids[sel], np.ones(sel.size, np.float32), K.POOL_PIXEL, d.split_mask, np.arange(sel.size))
+    pop.record(pos[sel], ids[sel], np.ones(sel.size, np.float32), constants.POOL_PIXEL, d.pt_mask,
+               np.arange(sel.size))
     eye = (wk[sel], pop.technique_weights(np.arange(sel.size), *pop.balance), verts()[:sel.size])
     return light, eye
 
@@ -373,7 +377,7 @@ def test_seed_measure_of_the_mirror_caustic_with_balance_weights():
     sc = mirror_scene(res)
     ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
     imgs, d = seed_measure_images(ds, "caustics", 12, weights="balance")
-    assert d.balance and d.stats["caustic_w_E"] is None
+    assert d.caustics_pool.weighting.per_path and d.stats["caustic_w_E"] is None
     ref_c = mirror_caustic_reference(sc, res)
     seen = mirror_caustic_reference(sc, res, with_emitter=True) > ref_c + 1e-9
     # the pixels that see the light (E L, a split class splatted at 4 stratified positions: noisy edges)
@@ -396,8 +400,8 @@ def test_light_seeds_are_stored_eye_first_in_the_camera_path_conventions(tmp_pat
     sc = mirror_scene(res)
     ds = DeviceScene(sc, pp.device.get_context(), resolution=(res, res), max_segments=3)
     drv = PMCERE(ds, PMCSettings(population=64, regeneration="caustics", n_caustics=4096, pt_classes=()), seed=2)
-    drv.w_L = 0.25
-    b = drv.caustics_pool.draw(0, drv)
+    drv.caustics_pool.weighting.w_L = 0.25
+    b = drv.caustics_pool.draw(drv.draw_context())
     n = min(b.n, 64)
     b.record(np.arange(n), np.arange(n), np.full(n, 0.25))
     drv.population.sync()
@@ -407,8 +411,8 @@ def test_light_seeds_are_stored_eye_first_in_the_camera_path_conventions(tmp_pat
     drv.population.sync()
     v = v.reshape(drv.population.P, drv.maxv)[:n]
     np.testing.assert_allclose(h["energy"], b.W[:n], rtol=1e-5)
-    assert np.all(h["n_vertices"] == 4) and np.all(h["pool"] == K.POOL_CAUSTICS) and np.all(h["R"] == 0.25)
-    assert np.all(h["path_class"] == K.PATH_CLASS_CAUSTIC)
+    assert np.all(h["n_vertices"] == 4) and np.all(h["pool"] == constants.POOL_CAUSTICS) and np.all(h["R"] == 0.25)
+    assert np.all(h["path_class"] == constants.PATH_CLASS_CAUSTIC)
     np.testing.assert_allclose(np.stack([h["pixel_x"], h["pixel_y"]], -1), b.positions[:n])
     assert np.all(v[:, 0]["flags"] == 1)                                   # VTX_CAMERA
     assert np.all(v[:, 1]["flags"] == 2)                                   # floor: D, outside

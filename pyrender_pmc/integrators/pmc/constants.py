@@ -1,4 +1,5 @@
-"""The constants of kernels/pmc/constants.h, read from the header (one source of truth)."""
+"""The constants of kernels/pmc/constants.h, read from the header (one source of truth), and the path
+classes' names (the one list of them: the ``pt_classes`` option, the statistics and the tests use it)."""
 from __future__ import annotations
 
 import re
@@ -12,25 +13,19 @@ def _read():
                                                                  text, re.M) if not m.group(1).startswith("PYRENDER")}
 
 
-C = _read()
-globals().update(C)
+HEADER_DEFINES = _read()
+globals().update(HEADER_DEFINES)
 
-PATH_CLASSES = {"emitter": C["PATH_CLASS_EMITTER"], "direct": C["PATH_CLASS_DIRECT"],
-                "diffuse": C["PATH_CLASS_DIFFUSE"], "caustic": C["PATH_CLASS_CAUSTIC"],
-                "glass": C["PATH_CLASS_GLASS"]}
-PERTURBATIONS = {"lens": C["PERTURB_LENS_VEACH"], "caustic": C["PERTURB_CAUSTIC_VEACH"],
-                 "lens_new": C["PERTURB_LENS_NEW"]}
+# name -> PATH_CLASS_* bit (docs/pmc.md, "Path classes"), in the order the statistics report them
+PATH_CLASSES = {"emitter": HEADER_DEFINES["PATH_CLASS_EMITTER"], "direct": HEADER_DEFINES["PATH_CLASS_DIRECT"],
+                "diffuse": HEADER_DEFINES["PATH_CLASS_DIFFUSE"], "caustic": HEADER_DEFINES["PATH_CLASS_CAUSTIC"],
+                "glass": HEADER_DEFINES["PATH_CLASS_GLASS"]}
+PATH_CLASS_NAMES = tuple(PATH_CLASSES)
 
 
 def class_mask(names) -> int:
+    """The PATH_CLASS_* bit mask of path-class names (e.g. the pt_classes option: the seed kernel's pt mask)."""
     m = 0
     for n in names:
         m |= PATH_CLASSES[n]
     return m
-
-
-def class_name(value: int) -> str:
-    for k, v in PATH_CLASSES.items():
-        if v == value:
-            return k
-    return "none"

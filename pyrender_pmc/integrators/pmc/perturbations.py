@@ -1,28 +1,25 @@
 """Which perturbations run: settings -> the `enabled` mask of pmc_mutate (kernels/pmc/perturbations.h).
 
 A perturbation is a kernel header kernels/pmc/perturb_<name>.h behind the interface documented in
-kernels/pmc/perturbations.h, and one PERTURB_* bit in kernels/pmc/constants.h; its name here maps the
-setting to the bit and names its statistics.
+kernels/pmc/perturbations.h, and one PERTURB_* bit in kernels/pmc/constants.h; its name here (the one list
+of them: the settings' choices, the statistics' keys) maps the setting to the bit and names its statistics.
 """
 from __future__ import annotations
 
-from . import constants as K
+from . import constants
 
-NAMES = {K.PERTURB_LENS_VEACH: "lens", K.PERTURB_CAUSTIC_VEACH: "caustic", K.PERTURB_LENS_NEW: "lens_new",
-         K.PERTURB_NONE: "not_perturbable"}
+# name -> PERTURB_* bit of every mutation kernel
+PERTURBATIONS = {"lens": constants.PERTURB_LENS_VEACH, "caustic": constants.PERTURB_CAUSTIC_VEACH,
+                 "lens_new": constants.PERTURB_LENS_NEW}
+VEACH_PERTURBATIONS = ("lens", "caustic")   # the choices of the perturbations= option (lens="veach")
+NOT_PERTURBABLE = "not_perturbable"         # the statistics' name of PERTURB_NONE: no enabled kernel moves the path
+NAMES = {**{bit: name for name, bit in PERTURBATIONS.items()}, constants.PERTURB_NONE: NOT_PERTURBABLE}
 
 
 def enabled_mask(settings) -> int:
     if settings.lens == "new":
-        return K.PERTURB_LENS_NEW  # the new lens perturbation alone moves every path form
+        return PERTURBATIONS["lens_new"]  # the new lens perturbation alone moves every path form
     m = 0
-    if "lens" in settings.perturbations:
-        m |= K.PERTURB_LENS_VEACH
-    if "caustic" in settings.perturbations:
-        m |= K.PERTURB_CAUSTIC_VEACH
+    for name in settings.perturbations:
+        m |= PERTURBATIONS[name]
     return m
-
-
-def active_names(settings):
-    m = enabled_mask(settings)
-    return [NAMES[b] for b in (K.PERTURB_LENS_VEACH, K.PERTURB_CAUSTIC_VEACH, K.PERTURB_LENS_NEW) if m & b]

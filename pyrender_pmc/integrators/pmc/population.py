@@ -11,42 +11,42 @@ import numpy as np
 
 from ... import layout
 from ...program import get_program
-from . import constants as K
+from . import constants
 
 LOCAL = 64
 SEED_CHUNK = 1 << 16  # positions per seed launch (bounds the per-launch output buffers)
 
 
 class Population:
-    def __init__(self, dscene, size: int, seed: int, n_comp: int, defines=None):
+    def __init__(self, dscene, size: int, rng_seed: int, n_comp: int, defines=None):
         import pyopencl as cl
         self.cl = cl
         self.ds = dscene
         self.ctx = dscene.ctx
         self.queue = dscene.ctx.queue
         self.P = int(size)
-        self.seed = np.uint32(seed)
+        self.rng_seed = np.uint32(rng_seed)   # the render's random-number key of every kernel
         self.maxv = int(dscene.info["max_segments"][0]) + 1
         self.defines = {"MAX_PATH_VERTICES": self.maxv, **(defines or {})}
         self.prg_seed = get_program(self.ctx, "pmc/seed.cl", self.defines)
         self.prg_mut = get_program(self.ctx, "pmc/mutate.cl", self.defines)
         self.k_seed = self.prg_seed.kernel("pmc_seed")
         self.k_mut = self.prg_mut.kernel("pmc_mutate")
-        W, H = dscene.width, dscene.height
-        self.width, self.height, self.n_pixels = W, H, W * H
+        self.width, self.height = dscene.width, dscene.height
+        self.n_pixels = self.width * self.height
         mf = cl.mem_flags
-        C = self.ctx.context
+        cl_context = self.ctx.context
         P = self.P
         vsize = P * self.maxv * layout.PATH_VERTEX.itemsize
-        self.verts = cl.Buffer(C, mf.READ_WRITE, vsize)
-        self.prop = cl.Buffer(C, mf.READ_WRITE, vsize)
-        self.hdr = cl.Buffer(C, mf.READ_WRITE, P * layout.PATH_HEADER.itemsize)
+        self.verts = cl.Buffer(cl_context, mf.READ_WRITE, vsize)
+        self.prop = cl.Buffer(cl_context, mf.READ_WRITE, vsize)
+        self.hdr = cl.Buffer(cl_context, mf.READ_WRITE, P * layout.PATH_HEADER.itemsize)
         self.members = np.zeros(P, layout.MEMBER_STATE)
         self.members["seed_index"] = -1
-        self.members_buf = cl.Buffer(C, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=self.members)
+        self.members_buf = cl.Buffer(cl_context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=self.members)
         self.n_comp = int(n_comp)
         self.comp_stats = np.zeros((P, self.n_comp, 4), np.float32)
-        self.comp_buf = cl.Buffer(C, mf.READ_WRITE, self.comp_stats.nbytes)
+        self.comp_buf = cl.Buffer(cl_context, mf.READ_WRITE, self.comp_stats.nbytes)
         self.splat = self._zeros(self.n_pixels * 16)
         self.scratch_splat = self._zeros(self.n_pixels * 16)
         self.track = self._zeros(self.n_pixels * 32)
@@ -54,12 +54,12 @@ class Population:
         self.ray_acc = self._zeros(64 * 4)
         self.seed_rays = 0
         n = SEED_CHUNK
-        self.e_out = cl.Buffer(C, mf.READ_WRITE, n * 16)
-        self.s_out = cl.Buffer(C, mf.READ_WRITE, n * 16)
-        self.c_out = cl.Buffer(C, mf.READ_WRITE, n * 4)
-        self.g_out = cl.Buffer(C, mf.READ_WRITE, n * 4)
-        self.p_out = cl.Buffer(C, mf.READ_WRITE, n * 8)
-        self.w_out = cl.Buffer(C, mf.READ_WRITE, n * 4)
+        self.e_out = cl.Buffer(cl_context, mf.READ_WRITE, n * 16)
+        self.s_out = cl.Buffer(cl_context, mf.READ_WRITE, n * 16)
+        self.c_out = cl.Buffer(cl_context, mf.READ_WRITE, n * 4)
+        self.g_out = cl.Buffer(cl_context, mf.READ_WRITE, n * 4)
+        self.p_out = cl.Buffer(cl_context, mf.READ_WRITE, n * 8)
+        self.w_out = cl.Buffer(cl_context, mf.READ_WRITE, n * 4)
         self.scene_args = dscene.args()
         self._live = []
         # caustic_weights="balance": (N_E eye positions per pixel, N_L light paths) per iteration; the seed
@@ -116,51 +116,60 @@ class Population:
         self.cl.enqueue_fill_buffer(self.queue, self.ray_acc, np.uint32(0), 0, 64 * 4)
 
     # -- seeds ----------------------------------------------------------------------------------
-    def trace_energies(self, positions, ids, R, pool: int, split_mask: int, into_image: bool = True,
-                       seed=None):
+    def _seed_launches(self, kernel, n_items: int, args_of, outputs=()):
+        """Launch a seed kernel over ``n_items`` work items in chunks of SEED_CHUNK (the bound of the
+        per-launch output buffers): ``args_of(a, b)`` gives the launch arguments of items a..b-1, each
+        ``(host, device)`` of ``outputs`` is copied back into ``host[a:b]`` after the chunk."""
+        for a in range(0, n_items, SEED_CHUNK):
+            b = min(n_items, a + SEED_CHUNK)
+            self.launch(kernel, b - a, *args_of(a, b))
+            for host, device in outputs:
+                self.cl.enqueue_copy(self.queue, host[a:b], device)
+            self.sync()
+        self._collect_seed_rays()
+
+    def trace_energies(self, positions, ids, R, pool: int, pt_mask: int, into_image: bool = True,
+                       key=None):
         """SEED_MODE_ENERGY over positions (N, 2) with path ids (N,) uint64: returns rgb energies f (N, 3),
-        W (N,), split-class energies (N, 4: rgb, lum), the kept candidates' classes (N,) and signatures
-        (N,: PATH_SIG_* of kernels/pmc/constants.h). The split
-        classes' energies x R are splatted into the image (or into a scratch film: the pre-pass), and
-        every path's full estimate is added to the tracking image."""
-        cl = self.cl
+        W (N,), the pt classes' energies (N, 4: rgb, lum; the classes of ``pt_mask``, never redistributed),
+        the kept candidates' classes (N,) and signatures (N,: PATH_SIG_* of kernels/pmc/constants.h). The
+        pt classes' energies x R are splatted into the image (or into a scratch film: the pre-pass), and
+        every path's full estimate is added to the tracking image. ``key``: the random-number key (default
+        the render's)."""
         N = positions.shape[0]
         f = np.zeros((N, 4), np.float32)
-        sp = np.zeros((N, 4), np.float32)
+        pt = np.zeros((N, 4), np.float32)
         cls = np.zeros(N, np.int32)
         sig = np.zeros(N, np.int32)
         w = np.ones(N, np.float32)
         splat = self.splat if into_image else self.scratch_splat
-        key = self.seed if seed is None else np.uint32(seed)
-        for a in range(0, N, SEED_CHUNK):
-            b = min(N, a + SEED_CHUNK)
-            n = b - a
-            self.launch(self.k_seed, n, *self.scene_args, key, np.int32(K.SEED_MODE_ENERGY), np.int32(split_mask),
-                        np.int32(pool), self.buf(ids[a:b].astype(np.uint64)),
-                        self.buf(positions[a:b].astype(np.float32)), self.buf(np.asarray(R[a:b], np.float32)),
-                        self.buf(np.zeros(1, np.int32)), np.int32(n), self.e_out, self.s_out, self.c_out, self.g_out,
-                        splat, self.track, self.verts, self.hdr, self.ray_acc, *self.balance_args())
-            cl.enqueue_copy(self.queue, f[a:b], self.e_out)
-            cl.enqueue_copy(self.queue, sp[a:b], self.s_out)
-            cl.enqueue_copy(self.queue, cls[a:b], self.c_out)
-            cl.enqueue_copy(self.queue, sig[a:b], self.g_out)
-            if self.balance is not None:
-                cl.enqueue_copy(self.queue, w[a:b], self.w_out)
-            self.sync()
-        self._collect_seed_rays()
-        self.last_weights = w.astype(np.float64)   # w_E of each kept path in the caustic class (balance), else 1
-        return f[:, :3].astype(np.float64), f[:, 3].astype(np.float64), sp.astype(np.float64), cls, sig
+        key = self.rng_seed if key is None else np.uint32(key)
 
-    def record(self, positions, ids, R, pool: int, split_mask: int, slots):
+        def args_of(a, b):
+            return (*self.scene_args, key, np.int32(constants.SEED_MODE_ENERGY), np.int32(pt_mask), np.int32(pool),
+                    self.buf(ids[a:b].astype(np.uint64)), self.buf(positions[a:b].astype(np.float32)),
+                    self.buf(np.asarray(R[a:b], np.float32)), self.buf(np.zeros(1, np.int32)), np.int32(b - a),
+                    self.e_out, self.s_out, self.c_out, self.g_out, splat, self.track, self.verts, self.hdr,
+                    self.ray_acc, *self.balance_args())
+
+        outputs = [(f, self.e_out), (pt, self.s_out), (cls, self.c_out), (sig, self.g_out)]
+        if self.balance is not None:
+            outputs.append((w, self.w_out))
+        self._seed_launches(self.k_seed, N, args_of, outputs)
+        self.last_weights = w.astype(np.float64)   # w_E of each kept path in the caustic class (balance), else 1
+        return f[:, :3].astype(np.float64), f[:, 3].astype(np.float64), pt.astype(np.float64), cls, sig
+
+    def record(self, positions, ids, R, pool: int, pt_mask: int, slots):
         """SEED_MODE_RECORD: re-trace the given seeds (same ids: the same paths) into population slots."""
         n = len(slots)
         if n == 0:
             return
-        self.launch(self.k_seed, n, *self.scene_args, self.seed, np.int32(K.SEED_MODE_RECORD), np.int32(split_mask),
-                    np.int32(pool), self.buf(np.asarray(ids, np.uint64)), self.buf(np.asarray(positions, np.float32)),
-                    self.buf(np.asarray(R, np.float32)), self.buf(np.asarray(slots, np.int32)), np.int32(n),
-                    self.e_out, self.s_out, self.c_out, self.g_out, self.scratch_splat, self.track, self.verts, self.hdr,
-                    self.ray_acc, np.int32(0), np.float32(0), np.float32(0), self.w_out, self.w_out)
+        self.launch(self.k_seed, n, *self.scene_args, self.rng_seed, np.int32(constants.SEED_MODE_RECORD),
+                    np.int32(pt_mask), np.int32(pool), self.buf(np.asarray(ids, np.uint64)),
+                    self.buf(np.asarray(positions, np.float32)), self.buf(np.asarray(R, np.float32)),
+                    self.buf(np.asarray(slots, np.int32)), np.int32(n), self.e_out, self.s_out, self.c_out,
+                    self.g_out, self.scratch_splat, self.track, self.verts, self.hdr, self.ray_acc, np.int32(0),
+                    np.float32(0), np.float32(0), self.w_out, self.w_out)
         self.sync()
         self._collect_seed_rays()
 
@@ -168,7 +177,6 @@ class Population:
         """pmc_light_seed (kernels/pmc/light_seed.cl) over light-path ids. SEED_MODE_ENERGY: returns rgb
         energies f (N, 3), W (N,), raster points (N, 2) and candidate counts (N,). SEED_MODE_RECORD: stores
         the same paths into `slots` with header weight R."""
-        cl = self.cl
         if getattr(self, "k_light", None) is None:
             self.prg_light = get_program(self.ctx, "pmc/light_seed.cl", self.defines)
             self.k_light = self.prg_light.kernel("pmc_light_seed")
@@ -177,27 +185,22 @@ class Population:
         pos = np.zeros((N, 2), np.float32)
         cand = np.zeros(N, np.int32)
         w = np.ones(N, np.float32)
-        bal = self.balance_args() if mode == K.SEED_MODE_ENERGY else \
-            (np.int32(0), np.float32(0), np.float32(0), self.w_out, self.w_out)
-        if mode == K.SEED_MODE_RECORD:
+        energy = mode == constants.SEED_MODE_ENERGY
+        bal = self.balance_args() if energy else (np.int32(0), np.float32(0), np.float32(0), self.w_out, self.w_out)
+        if mode == constants.SEED_MODE_RECORD:
             assert N <= self.P
-        for a in range(0, N, SEED_CHUNK):
-            b = min(N, a + SEED_CHUNK)
-            n = b - a
+
+        def args_of(a, b):
             sl = np.zeros(1, np.int32) if slots is None else np.asarray(slots[a:b], np.int32)
-            self.launch(self.k_light, n, *self.scene_args, self.seed, np.int32(mode),
-                        self.buf(np.asarray(ids[a:b], np.uint64)), self.buf(np.asarray(R[a:b], np.float32)),
-                        self.buf(sl), np.int32(n), np.float32(scale), self.e_out, self.p_out, self.c_out,
-                        self.verts, self.hdr, self.ray_acc, *bal)
-            if mode == K.SEED_MODE_ENERGY:
-                cl.enqueue_copy(self.queue, f[a:b], self.e_out)
-                cl.enqueue_copy(self.queue, pos[a:b], self.p_out)
-                cl.enqueue_copy(self.queue, cand[a:b], self.c_out)
-                if self.balance is not None:
-                    cl.enqueue_copy(self.queue, w[a:b], self.w_out)
-            self.sync()
-        self._collect_seed_rays()
-        if mode == K.SEED_MODE_ENERGY:
+            return (*self.scene_args, self.rng_seed, np.int32(mode), self.buf(np.asarray(ids[a:b], np.uint64)),
+                    self.buf(np.asarray(R[a:b], np.float32)), self.buf(sl), np.int32(b - a), np.float32(scale),
+                    self.e_out, self.p_out, self.c_out, self.verts, self.hdr, self.ray_acc, *bal)
+
+        outputs = [(f, self.e_out), (pos, self.p_out), (cand, self.c_out)] if energy else []
+        if energy and self.balance is not None:
+            outputs.append((w, self.w_out))
+        self._seed_launches(self.k_light, N, args_of, outputs)
+        if energy:
             self.last_weights = w.astype(np.float64)   # w_L of each kept path (balance), else 1
         return f[:, :3].astype(np.float64), f[:, 3].astype(np.float64), pos, cand
 
@@ -236,15 +239,15 @@ class Population:
         self.sync()
 
     # -- mutation -------------------------------------------------------------------------------
-    def mutate(self, K_mut: int, e_d: float, radii_buf, alpha_buf, enabled: int):
-        """One inner step: K mutations of every alive member. Returns the per-component statistics
+    def mutate(self, mutations: int, e_d: float, radii_buf, alpha_buf, enabled: int):
+        """One inner step: ``mutations`` (K) mutations of every alive member. Returns the per-component statistics
         summed over members, (n_comp, 4): tried, sum a, energy moved off the pixel, unused."""
         cl = self.cl
         self.members["stats"] = 0
         self.members["stats2"] = 0
         self.push_members()
         cl.enqueue_fill_buffer(self.queue, self.comp_buf, np.float32(0), 0, self.comp_stats.nbytes)
-        self.launch(self.k_mut, self.P, *self.scene_args, self.seed, np.int32(K_mut), np.float32(e_d), radii_buf,
+        self.launch(self.k_mut, self.P, *self.scene_args, self.rng_seed, np.int32(mutations), np.float32(e_d), radii_buf,
                     alpha_buf, np.int32(self.n_comp), np.int32(enabled), self.verts, self.hdr, self.members_buf,
                     self.prop, self.comp_buf, self.splat, self.ray_buf, np.int32(self.P))
         self.pull_members()

@@ -10,29 +10,32 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import PyrenderPMCError
+from .pools.base import Prepass
+from .pools.caustics import in_caustic_class
 from .pools.stratified import stratified_positions
 
 PREPASS_KEY = 0x5EED5EED
 
 
-def estimate_mean_energy(driver) -> float:
-    st = driver.settings
-    pop = driver.population
-    rng = np.random.default_rng([driver.seed, 0x5EED])
-    pos = stratified_positions(rng, driver.width, driver.height, np.full(driver.n_pixels, st.spp_estimate))
+def estimate_mean_energy(population, spp_estimate: int, rng_seed: int, pt_mask: int) -> Prepass:
+    """Trace the pre-pass on ``population`` (the render's random-number key ``rng_seed``, the pt classes of
+    ``pt_mask`` split off as in the render) and return Ẽ, R_G2C and the pt classes' mean energy."""
+    width, height = population.width, population.height
+    n_pixels = width * height
+    rng = np.random.default_rng([rng_seed, 0x5EED])
+    pos = stratified_positions(rng, width, height, np.full(n_pixels, spp_estimate))
     ids = np.arange(pos.shape[0], dtype=np.uint64)
-    f, W, split, _, sig = pop.trace_energies(pos, ids, np.ones(pos.shape[0], np.float32), 0, driver.split_mask,
-                                        into_image=False, seed=(driver.seed ^ PREPASS_KEY) & 0xFFFFFFFF)
+    f, W, pt, _, sig = population.trace_energies(pos, ids, np.ones(pos.shape[0], np.float32), 0, pt_mask,
+                                                 into_image=False, key=(rng_seed ^ PREPASS_KEY) & 0xFFFFFFFF)
     E = float(W.mean())
-    from .pools.caustics import in_caustic_class
     # R_G2C: the share of eye seeds whose kept path is in the light tracer's caustic class (fixed here,
     # before any seed it weights is drawn)
-    driver.R_G2C = float(np.mean(in_caustic_class(sig) & (W > 0)))
-    driver.stats["R_G2C"] = driver.R_G2C
-    driver.stats["prepass_split_mean"] = float(split[:, 3].mean())
+    R_G2C = float(np.mean(in_caustic_class(sig) & (W > 0)))
+    pt_mean = float(pt[:, 3].mean())
     if not (E > 0):
-        if split[:, 3].mean() > 0:
-            return float("inf")  # nothing to redistribute: every seed gets 0 chains (all light is split off)
-        raise PyrenderPMCError("the energy pre-pass found no light reaching the camera (Ẽ = 0): does the "
-                               "scene have a light the camera can see, directly or through surfaces?")
-    return E
+        if pt[:, 3].mean() > 0:
+            E = float("inf")  # nothing to redistribute: every seed gets 0 chains (all light is in pt classes)
+        else:
+            raise PyrenderPMCError("the energy pre-pass found no light reaching the camera (Ẽ = 0): does the "
+                                   "scene have a light the camera can see, directly or through surfaces?")
+    return Prepass(E_mean=E, R_G2C=R_G2C, pt_mean=pt_mean, n_pixels=n_pixels)

@@ -12,13 +12,15 @@ import numbers
 from dataclasses import MISSING, dataclass, field, fields
 
 from ...errors import PyrenderPMCError
+from .constants import PATH_CLASS_NAMES
+from .perturbations import VEACH_PERTURBATIONS
 from .presets import PRESET_NAMES, preset_options
 
+# the choices of each option are given once, in its field's metadata below (the CLI and validate() read them)
 LENS_CHOICES = ("veach", "new")
 REGENERATION_CHOICES = ("stratified", "variance", "caustics", "variance+caustics")
 ELIMINATION_CHOICES = ("schedule", "acceptance")
 ADAPT_CHOICES = ("online", "pilot", "off")
-PATH_CLASS_NAMES = ("emitter", "direct", "diffuse", "caustic", "glass")
 R_MODES = ("quantum", "count")
 CAUSTIC_WEIGHTS = ("constant", "balance", "paper")
 
@@ -53,7 +55,7 @@ class PMCSettings:
                               "(the paper's, for every path form)", cli=str, choices=LENS_CHOICES)
     perturbations: tuple = _opt(("lens", "caustic"), "with lens='veach': which of Veach's perturbations run "
                                                      "(paths of the other form stay put)", cli=str, nargs="+",
-                                choices=("lens", "caustic"))
+                                choices=VEACH_PERTURBATIONS)
     regeneration: str = _opt("stratified", "regeneration pools: 'stratified' (E), 'variance', 'caustics', "
                                            "'variance+caustics'", cli=str, choices=REGENERATION_CHOICES)
     n_variance: int = _opt(0, "N_variance: extra positions per outer iteration drawn by perceptual variance",
@@ -134,13 +136,9 @@ class PMCSettings:
         if self.min_continue > self.max_continue:
             raise PyrenderPMCError(f"pmc-er-e option min_continue ({self.min_continue}) exceeds max_continue "
                                    f"({self.max_continue})")
-        choice("lens", LENS_CHOICES)
-        choice("regeneration", REGENERATION_CHOICES)
-        choice("elimination", ELIMINATION_CHOICES)
-        choice("adapt_alpha", ADAPT_CHOICES)
-        choice("preset", PRESET_NAMES)
-        choice("r_mode", R_MODES)
-        choice("caustic_weights", CAUSTIC_WEIGHTS)
+        for f in fields(self):   # the single-valued options with choices (the sequences: below)
+            if f.metadata.get("choices") and not f.metadata.get("nargs"):
+                choice(f.name, f.metadata["choices"])
         if isinstance(self.radii, (int, float)):
             self.radii = (self.radii,)
         try:
@@ -156,10 +154,10 @@ class PMCSettings:
         if isinstance(self.perturbations, str):
             self.perturbations = (self.perturbations,)
         self.perturbations = tuple(self.perturbations)
-        bad = set(self.perturbations) - {"lens", "caustic"}
+        bad = set(self.perturbations) - set(VEACH_PERTURBATIONS)
         if bad or not self.perturbations:
-            raise PyrenderPMCError(f"pmc-er-e option perturbations must be a non-empty subset of ('lens', 'caustic'), "
-                                   f"got {self.perturbations!r}")
+            raise PyrenderPMCError(f"pmc-er-e option perturbations must be a non-empty subset of "
+                                   f"{VEACH_PERTURBATIONS!r}, got {self.perturbations!r}")
         if isinstance(self.pt_classes, str):
             self.pt_classes = (self.pt_classes,) if self.pt_classes else ()
         self.pt_classes = tuple(self.pt_classes)
@@ -186,8 +184,18 @@ class PMCSettings:
 
     @property
     def M(self) -> float:
-        """Expected mutations per chain: K / q."""
-        return self.mutations / self.eliminate
+        """Expected mutations per chain: K / q (options ``mutations`` / ``eliminate``)."""
+        return self.mutations / self.stop_fraction
+
+    @property
+    def stop_fraction(self) -> float:
+        """q, the option ``eliminate``: the expected fraction of the population the roulette stops per inner step."""
+        return self.eliminate
+
+    @property
+    def roulette_rule(self) -> str:
+        """The option ``elimination``: the roulette's rule for the continue probabilities (elimination.py)."""
+        return self.elimination
 
     @classmethod
     def names(cls):

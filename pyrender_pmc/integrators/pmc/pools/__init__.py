@@ -1,6 +1,6 @@
 """Regeneration pools (the interface is in base.py)."""
-from .base import Pool, SeedBatch, pixel_seed_batch
-from .caustics import CausticsPool, caustic_weights, in_caustic_class
+from .base import DrawContext, EyeTrace, LightTrace, Pool, PoolSetup, Prepass, SeedBatch, SeedTracer, pixel_seed_batch
+from .caustics import CausticsPool, CausticWeighting, caustic_weights, in_caustic_class
 from .stratified import StratifiedPixelPool, stratified_positions
 from .variance import VariancePixelPool, perceptual_variance, tvi
 
@@ -16,10 +16,11 @@ def make_pools(settings):
         pools.append(VariancePixelPool(settings.n_uniform, settings.n_variance, settings.display_scale,
                                        settings.variance_cap))
     if r in ("caustics", "variance+caustics"):
-        pools.append(CausticsPool(settings.n_uniform, settings.n_caustics))
+        pools.append(CausticsPool(settings.n_uniform, settings.n_caustics, settings.caustic_weights))
     return pools
 
 
-__all__ = ["Pool", "SeedBatch", "pixel_seed_batch", "StratifiedPixelPool", "stratified_positions",
-           "VariancePixelPool", "perceptual_variance", "tvi", "CausticsPool", "caustic_weights",
-           "in_caustic_class", "make_pools"]
+__all__ = ["Pool", "SeedBatch", "DrawContext", "SeedTracer", "EyeTrace", "LightTrace", "PoolSetup", "Prepass",
+           "pixel_seed_batch", "StratifiedPixelPool", "stratified_positions", "VariancePixelPool",
+           "perceptual_variance", "tvi", "CausticsPool", "CausticWeighting", "caustic_weights", "in_caustic_class",
+           "make_pools"]

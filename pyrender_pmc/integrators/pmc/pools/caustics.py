@@ -35,6 +35,10 @@ from ....errors import PyrenderPMCError
 from .. import constants as K
 from .base import Pool, SeedBatch
 
+# path classes that hold caustic-class paths: an eye seed's path in them would be split off (pt_classes)
+# before the caustic weights could apply
+CLASSES_SHARED_WITH_LIGHT_SEEDS = ("diffuse", "caustic")
+
 
 def in_caustic_class(sig) -> np.ndarray:
     """Membership in 𝒞 from the seed kernel's path signatures (PATH_SIG_*, kernels/pmc/constants.h)."""
@@ -69,38 +73,96 @@ def caustic_weights(mode: str, R_G2C: float, n_pixels: int, n_uniform: int, n_L:
                            "'paper')")
 
 
+class CausticWeighting:
+    """How 𝒞 is shared between the eye seeds and the light seeds (settings.caustic_weights): the constants
+    w_E, w_L and the light seeds' energy factor, fixed after the pre-pass (:meth:`fix`) before any seed, or
+    the paths' own balance weights from the seed kernels (``per_path``)."""
+
+    # test hook (tests/test_regeneration.py): added to the light seeds' weight w_L, so that
+    # w_E + w_L = 1 + PLANTED_WEIGHT_ERROR on the caustic class. Always 0 outside tests.
+    PLANTED_WEIGHT_ERROR = 0.0
+
+    def __init__(self, mode: str, n_uniform: int, n_L: int):
+        caustic_weights(mode, 1.0, 1, 1, 1)   # "not implemented" before any work
+        self.mode = mode
+        self.n_uniform, self.n_L = int(n_uniform), int(n_L)
+        self.per_path = mode == "balance"
+        self.w_E, self.w_L = 1.0, 0.0   # until fixed by the pre-pass
+        self.light_scale = 1.0           # factor on the light seeds' energies ("paper" weights)
+        self.n_E = None                  # eye positions per pixel per iteration (per-path weights)
+
+    def fix(self, R_G2C: float, n_pixels: int) -> dict:
+        """Fix the constants from the pre-pass's R_G2C; returns their entries of result.stats."""
+        self.w_E, self.w_L, n_expect, self.light_scale = caustic_weights(self.mode, R_G2C, n_pixels,
+                                                                         self.n_uniform, self.n_L)
+        self.w_L += self.PLANTED_WEIGHT_ERROR
+        per_path = self.per_path   # the weights are the paths' own (NaN constants): report None
+        return {"caustic_w_E": None if per_path else self.w_E, "caustic_w_L": None if per_path else self.w_L,
+                "N_expect": n_expect, "caustic_N_E": self.n_E if per_path else None,
+                "caustic_light_scale": self.light_scale}
+
+    def eye_seed_weights(self, eye) -> np.ndarray:
+        """The factor of an eye seed's R: w_E in 𝒞, else 1 (w_E: the constant, or with per-path weights the
+        path's own w_E(x) from the kernel)."""
+        return np.where(in_caustic_class(eye.signature), np.asarray(eye.balance_weight) if self.per_path
+                        else self.w_E, 1.0)
+
+    def light_seed_weights(self, balance_weight) -> np.ndarray:
+        """R of the kept light seeds: w_L(x) of each path (per-path weights, + the test hook's planted
+        error), else the constant w_L."""
+        if self.per_path:
+            return balance_weight + self.PLANTED_WEIGHT_ERROR
+        return np.full(len(balance_weight), self.w_L)
+
+
 class CausticsPool(Pool):
     name = "caustics"
     pool_id = K.POOL_CAUSTICS
 
-    def __init__(self, n_uniform: int, n_caustics: int):
+    def __init__(self, n_uniform: int, n_caustics: int, weights: str = "constant"):
         self.n_uniform = int(n_uniform)
         self.n_L = int(n_caustics)
+        self.weighting = CausticWeighting(weights, self.n_uniform, self.n_L)
         self.traced = 0
         self.candidates = 0
         self.kept = 0
 
-    def draw(self, s, driver):
-        pop = driver.population
-        ids = driver.new_path_ids(self.n_L)
-        scale = self.n_uniform / self.n_L * driver.light_scale
-        f, W, pos, cand = pop.trace_light(K.SEED_MODE_ENERGY, ids, np.zeros(self.n_L), None, scale)
+    def attach(self, setup):
+        if set(setup.pt_classes) & set(CLASSES_SHARED_WITH_LIGHT_SEEDS):
+            raise PyrenderPMCError("the caustics pool shares the caustic class with the eye seeds' redistributed "
+                                   "paths: pt_classes must not contain 'diffuse' or 'caustic'")
+        if self.weighting.per_path:
+            # N_E = eye positions per pixel per iteration (a setting: N_uniform + N_variance / N_pixels)
+            self.weighting.n_E = float(sum(p.eye_positions_per_pixel(setup.n_pixels) for p in setup.pools
+                                           if p is not self))
+            setup.tracer.enable_balance(self.weighting.n_E, float(self.n_L))
+
+    def after_prepass(self, prepass):
+        return self.weighting.fix(prepass.R_G2C, prepass.n_pixels)
+
+    def eye_seed_weights(self, eye):
+        return self.weighting.eye_seed_weights(eye)
+
+    def draw(self, ctx):
+        ids = ctx.new_path_ids(self.n_L)
+        scale = self.n_uniform / self.n_L * self.weighting.light_scale
+        light = ctx.tracer.trace_light(ids, scale)
+        f, W, pos = light.f, light.W, light.positions
         self.traced += self.n_L
-        self.candidates += int(cand.sum())
+        self.candidates += int(light.candidates.sum())
         keep = np.nonzero(W > 0)[0]   # the others carry no energy: dropping them changes nothing
         self.kept += int(keep.size)
         ids, f, W, pos = ids[keep], f[keep], W[keep], pos[keep]
-        if driver.balance:   # w_L(x) of each kept path, from the kernel (+ the test hook's planted error)
-            R = pop.last_weights[keep] + driver.PLANTED_WEIGHT_ERROR
-        else:
-            R = np.full(keep.size, driver.w_L)
+        R = self.weighting.light_seed_weights(light.balance_weight[keep])
+        tracer = ctx.tracer
 
         def recorder(idx, slots, R_dep, ids=ids, scale=scale):
-            pop.trace_light(K.SEED_MODE_RECORD, ids[idx], R_dep, slots, scale)
+            tracer.record_light(ids[idx], R_dep, slots, scale)
 
         return SeedBatch(pool_id=self.pool_id, positions=pos.astype(np.float32), f=f, W=W, R=R,
                          path_class=np.full(keep.size, K.PATH_CLASS_CAUSTIC), recorder=recorder,
                          info={"pool": self.name})
 
     def stats(self):
-        return {"light_paths": self.traced, "candidates": self.candidates, "seeds_kept": self.kept}
+        return {"light_paths": self.traced, "candidates": self.candidates, "seeds_kept": self.kept,
+                "yield": self.kept / self.traced if self.traced else 0.0}

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .. import constants as K
+from .. import constants
 from .base import Pool, pixel_seed_batch
 
 
@@ -42,7 +42,7 @@ def stratified_positions(rng, width: int, height: int, counts) -> np.ndarray:
 
 class StratifiedPixelPool(Pool):
     name = "stratified"
-    pool_id = K.POOL_PIXEL
+    pool_id = constants.POOL_PIXEL
 
     def __init__(self, n_uniform: int):
         self.n_uniform = int(n_uniform)
@@ -52,12 +52,13 @@ class StratifiedPixelPool(Pool):
         """(counts, R) per pixel: n_uniform positions everywhere, R = 1 (the variance pool's interface)."""
         return np.full(shape, self.n_uniform, np.int64), np.ones(shape)
 
-    def draw(self, s, driver):
-        W, H = driver.width, driver.height
-        pos = stratified_positions(driver.rng, W, H, np.full(W * H, self.n_uniform))
+    def draw(self, ctx):
+        pos = stratified_positions(ctx.rng, ctx.width, ctx.height, np.full(ctx.n_pixels, self.n_uniform))
         self.drawn += pos.shape[0]
-        return pixel_seed_batch(driver, self.pool_id, pos, np.ones(pos.shape[0], np.float32),
-                                info={"pool": self.name})
+        return pixel_seed_batch(ctx, self.pool_id, pos, np.ones(pos.shape[0], np.float32), info={"pool": self.name})
+
+    def eye_positions_per_pixel(self, n_pixels):
+        return self.n_uniform
 
     def stats(self):
         return {"positions": self.drawn}

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ....metrics import tvi
-from .. import constants as K
+from .. import constants
 from .base import Pool, pixel_seed_batch
 from .stratified import stratified_positions
 
@@ -65,14 +65,14 @@ def variance_counts(rng, beta, n_variance, cap=None):
             free = (counts < cap) & (p > 0)
             if not free.any():
                 break
-            q = np.where(free, p, 0.0)
-            counts += rng.multinomial(excess, q / q.sum())
+            p_free = np.where(free, p, 0.0)
+            counts += rng.multinomial(excess, p_free / p_free.sum())
     return counts.reshape(np.shape(beta))
 
 
 class VariancePixelPool(Pool):
     name = "variance"
-    pool_id = K.POOL_PIXEL
+    pool_id = constants.POOL_PIXEL
 
     def __init__(self, n_uniform: int, n_variance: int, display_scale=None, cap: int = 0):
         self.n_uniform = int(n_uniform)
@@ -100,16 +100,18 @@ class VariancePixelPool(Pool):
         self.counts = counts
         return counts, self.n_uniform / counts.astype(np.float64)
 
-    def draw(self, s, driver):
-        W, H = driver.width, driver.height
-        counts, Rpix = self.plan(driver.rng, driver.population.tracking(), (H, W))
-        pos = stratified_positions(driver.rng, W, H, counts.ravel())
+    def draw(self, ctx):
+        counts, Rpix = self.plan(ctx.rng, ctx.tracer.tracking(), (ctx.height, ctx.width))
+        pos = stratified_positions(ctx.rng, ctx.width, ctx.height, counts.ravel())
         ix = np.floor(pos[:, 0]).astype(np.int64)
         iy = np.floor(pos[:, 1]).astype(np.int64)
         R = Rpix[iy, ix]
         self.drawn += pos.shape[0]
         self.R_min, self.R_max = min(self.R_min, float(R.min())), max(self.R_max, float(R.max()))
-        return pixel_seed_batch(driver, self.pool_id, pos, R.astype(np.float32), info={"pool": self.name})
+        return pixel_seed_batch(ctx, self.pool_id, pos, R.astype(np.float32), info={"pool": self.name})
+
+    def eye_positions_per_pixel(self, n_pixels):
+        return self.n_uniform + self.n_variance / n_pixels
 
     def stats(self):
         return {"positions": self.drawn, "n_variance": self.n_variance, "display_scale": self.display_scale,
