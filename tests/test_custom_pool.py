@@ -90,7 +90,9 @@ def assert_checker_agrees(imgs, ref):
 
 def test_a_test_only_pool_estimates_the_image(cbox_ds_ref):
     """The pool's seed measure equals the image, in the pixels it over-samples and the others; with its
-    R planted to 1 the over-sampled pixels fail."""
+    R planted to 1 the over-sampled pixels fail. Sensitivity: at 24 iterations the standard error of each
+    region's mean is 1.2 % (black) and 1.0 % (white) of it (seed 3), so an error of 6 % in either region's
+    weights fails (|t| > 4.1); the planted R = 1 gives t = 57 in the black pixels."""
     ds, ref = cbox_ds_ref
     imgs, d = seed_only_images(ds, CheckerPixelPool(N_UNIFORM), 24)
     assert d.pools[0].drawn == d.stats["seeds_traced"] == 24 * 2 * N_UNIFORM * RES * RES
@@ -121,6 +123,6 @@ def test_a_test_only_pool_runs_chains(cbox_ds_ref):
     owed_unweighted = np.concatenate([b.W for b in p.batches])   # what an R-dropping driver would deposit
     assert rec[:, 1].sum() < 0.8 * owed_unweighted.sum()
     assert st["R_range"] == [pytest.approx(1 / 3), 1.0]
-    img = p.image() * p.iterations
+    img = p.image() * p.iterations * N_UNIFORM   # image(): divided by n_uniform x iterations
     total = st["energy_deposited"] + st["energy_split"] + st["energy_flushed"]
     assert lum(img).sum() == pytest.approx(total, rel=3e-3)
