@@ -6,9 +6,10 @@ walk (Metropolis, expected-value deposits into pixel bins). Only the bookkeeping
 chain counts, slots, roulette, the end of the render — so a bias in that logic shows up quickly, with the
 exact answer ∫_pixel f known.
 
-``scheme="exact"`` mirrors pyrender_pmc/integrators/pmc/driver.py: every chain of a seed starts at once
-(pending chains wait for free slots before the next seed), seeds start in a fixed random order, a T cap
-pays the unreached seeds their energy at their own pixel, and the render ends by draining.
+``scheme="exact"`` mirrors pyrender_pmc/integrators/pmc/driver.py and its seed table (seed_table.py):
+every chain of a seed starts at once (pending chains wait for free slots before the next seed), seeds
+start in a fixed random order, a T cap pays the unreached seeds their energy at their own pixel, and the
+render ends by draining.
 ``scheme="old"`` mirrors the driver before the restructure: a seed's chains run one after another in one
 slot, elimination by the acceptance rule (continue probability up to 1), and at the end every live member
 is paid (m + chains_left) e_d K / q at its current path.

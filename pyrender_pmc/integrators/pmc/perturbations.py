@@ -11,7 +11,8 @@ from . import constants
 # name -> PERTURB_* bit of every mutation kernel
 PERTURBATIONS = {"lens": constants.PERTURB_LENS_VEACH, "caustic": constants.PERTURB_CAUSTIC_VEACH,
                  "lens_new": constants.PERTURB_LENS_NEW}
-VEACH_PERTURBATIONS = ("lens", "caustic")   # the choices of the perturbations= option (lens="veach")
+# the choices of the perturbations= option (lens="veach"): Veach's lens and caustics perturbations
+VEACH_PERTURBATIONS = tuple(name for name, bit in PERTURBATIONS.items() if bit != constants.PERTURB_LENS_NEW)
 NOT_PERTURBABLE = "not_perturbable"         # the statistics' name of PERTURB_NONE: no enabled kernel moves the path
 NAMES = {**{bit: name for name, bit in PERTURBATIONS.items()}, constants.PERTURB_NONE: NOT_PERTURBABLE}
 

@@ -32,11 +32,12 @@ import math
 import numpy as np
 
 from ....errors import PyrenderPMCError
-from .. import constants as K
+from .. import constants
+from .. import constants as K   # the alias in_caustic_class's body uses (issue 17: its body is rewritten apart)
 from .base import Pool, SeedBatch
 
-# path classes that hold caustic-class paths: an eye seed's path in them would be split off (pt_classes)
-# before the caustic weights could apply
+# path classes that hold caustic-class paths: in pt_classes, an eye seed's path of 𝒞 would be path traced
+# (splatted with R_pixel) before the caustic weight w_E could apply
 CLASSES_SHARED_WITH_LIGHT_SEEDS = ("diffuse", "caustic")
 
 
@@ -117,7 +118,7 @@ class CausticWeighting:
 
 class CausticsPool(Pool):
     name = "caustics"
-    pool_id = K.POOL_CAUSTICS
+    pool_id = constants.POOL_CAUSTICS
 
     def __init__(self, n_uniform: int, n_caustics: int, weights: str = "constant"):
         self.n_uniform = int(n_uniform)
@@ -160,7 +161,7 @@ class CausticsPool(Pool):
             tracer.record_light(ids[idx], R_dep, slots, scale)
 
         return SeedBatch(pool_id=self.pool_id, positions=pos.astype(np.float32), f=f, W=W, R=R,
-                         path_class=np.full(keep.size, K.PATH_CLASS_CAUSTIC), recorder=recorder,
+                         path_class=np.full(keep.size, constants.PATH_CLASS_CAUSTIC), recorder=recorder,
                          info={"pool": self.name})
 
     def stats(self):
