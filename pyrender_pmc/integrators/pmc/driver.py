@@ -34,7 +34,11 @@ log = logging.getLogger("pyrender_pmc")
 
 
 class PMCERE:
-    """Population Monte Carlo energy redistribution with equal deposition on one DeviceScene."""
+    """Population Monte Carlo energy redistribution with equal deposition on one DeviceScene.
+
+    Its parts: the population on the device (population.py), the pools (pools/, each drawing through a
+    DrawContext), the seed table (seed_table.py), the statistics (statistics.py, ``stats``), the mixture
+    weights α, the flushed seeds' image; the loop (:meth:`run`) steps them."""
 
     def __init__(self, dscene, settings: PMCSettings, seed: int = 0, defines=None, pools=None):
         self.settings = settings.validate()
@@ -67,7 +71,7 @@ class PMCERE:
         self.R_G2C = None
         self.next_path_id = 0
         self.next_chain = 1
-        self.seeds = SeedTable()
+        self.seed_table = SeedTable()
         self.iterations = 0
         self.flush_image = np.zeros((self.height, self.width, 3))
         self.exact = True
@@ -76,7 +80,7 @@ class PMCERE:
     # -- views of the parts (the loop and the tests read them) ---------------------------------------
     @property
     def seed(self) -> int:
-        """The render's random-number key (``PMCERE(seed=)``)."""
+        """The render's random-number key ``rng_seed`` (``PMCERE(seed=)``; :meth:`run_pilot` reads it)."""
         return self.rng_seed
 
     @property
@@ -86,19 +90,19 @@ class PMCERE:
 
     @property
     def batches(self) -> list:
-        return self.seeds.batches
+        return self.seed_table.batches
 
     @property
     def order(self) -> np.ndarray:
-        return self.seeds.order
+        return self.seed_table.order
 
     @property
     def cursor(self) -> int:
-        return self.seeds.cursor
+        return self.seed_table.cursor
 
     @property
     def pending(self):
-        return self.seeds.pending
+        return self.seed_table.pending
 
     @property
     def members(self):
@@ -150,7 +154,7 @@ class PMCERE:
     def start_iteration(self):
         """Draw every pool's seeds for the next iteration, fix their chain counts and start order."""
         t0 = time.perf_counter()
-        table = self.seeds
+        table = self.seed_table
         first = table.size
         ctx = self.draw_context()
         for pool in self.pools:
@@ -165,16 +169,16 @@ class PMCERE:
         self.statistics.add_time("seeding", time.perf_counter() - t0)
 
     def iteration_exhausted(self) -> bool:
-        return self.seeds.exhausted()
+        return self.seed_table.exhausted()
 
     def flush_unreached(self):
         """Pay every seed of the current iteration that has not started its energy at its raster point
         (the T cap, Ctrl-C). Which seeds those are depends on the fixed order only."""
-        rest = self.seeds.take_unreached()
+        rest = self.seed_table.take_unreached()
         if rest.size == 0:
             return
-        self.seeds.pay(self.flush_image, rest)
-        self.statistics.seeds_flushed(self.seeds, rest)
+        self.seed_table.pay(self.flush_image, rest)
+        self.statistics.seeds_flushed(self.seed_table, rest)
 
     def _splat(self, img, positions, values):
         """seed_table.splat (pyrender_pmc/testing/agreement.py calls it on the driver)."""
@@ -186,12 +190,12 @@ class PMCERE:
         t0 = time.perf_counter()
         m = self.members
         free = np.nonzero(m["alive"] == 0)[0]
-        seeds, started = self.seeds.assign(free.size, new_seeds)
+        seeds, started = self.seed_table.assign(free.size, new_seeds)
         if started.size:
-            self.statistics.seeds_started(self.seeds, started)
+            self.statistics.seeds_started(self.seed_table, started)
         if seeds.size:
             slots = free[:seeds.size]
-            want = self.seeds.record(seeds, slots)
+            want = self.seed_table.record(seeds, slots)
             h = self.population.headers()[slots]
             if not np.allclose(h["energy"], want, rtol=1e-4, atol=0) or np.any(h["n_vertices"] <= 0):
                 raise PyrenderPMCError("PMC seed re-trace differs from its energy pass (non-deterministic "
@@ -243,7 +247,7 @@ class PMCERE:
         """The chains in ``slots`` stopped: their deposits go to their seeds, the slots are freed."""
         m = self.members
         dep = m["deposited"][slots].astype(np.float64)
-        self.seeds.chains_finished(m["seed_index"][slots].astype(np.int64), dep)
+        self.seed_table.chains_finished(m["seed_index"][slots].astype(np.int64), dep)
         self.statistics.chains_finished(m["path_class"][slots], dep)
         m["alive"][slots] = 0
         m["deposited"][slots] = 0.0
@@ -401,7 +405,7 @@ class PMCERE:
 
     def seed_records(self):
         """(energy owed W R, energy deposited) per started seed whose chains all finished (n, 2)."""
-        return self.seeds.records()
+        return self.seed_table.records()
 
     def rays(self):
         return self.population.rays()
