@@ -57,7 +57,7 @@ def bench_mutations(ds, settings, steps, repeats):
             secs += time.perf_counter() - t0
             rays_dt += p.rays() - r0
             muts += p.stats["mutations_tried"] - before
-            p.eliminate()
+            p.roulette()
         res.append((rays_dt / secs, muts / secs, rays_dt / max(muts, 1)))
     p.finish_stats()
     st = p.stats

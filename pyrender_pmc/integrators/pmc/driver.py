@@ -1,4 +1,5 @@
-"""PMC-ER-E driver: the only s/t loop (docs/pmc.md).
+"""PMC-ER-E driver: the mechanics of the s/t loop (docs/pmc.md); the policy of when to start, cut and end
+iterations is pmc/schedule.py, the loop that steps it (time budget, progress, Ctrl-C) integrators/loop.py.
 
 Outer iteration s: every pool draws and traces its seeds (their energies); the driver fixes each seed's
 chain count and the order in which seeds start (the seed table, seed_table.py). Inner step t: free slots
@@ -11,7 +12,6 @@ only on the fixed order, never on their values. The statistics are kept by stati
 """
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import replace
 
@@ -30,7 +30,6 @@ from .seed_table import SeedTable, r_mode_weights, splat
 from .settings import PMCSettings
 from .statistics import RenderStatistics
 
-log = logging.getLogger("pyrender_pmc")
 
 
 class PMCERE:
@@ -78,11 +77,6 @@ class PMCERE:
         self.statistics = RenderStatistics()
 
     # -- views of the parts (the loop and the tests read them) ---------------------------------------
-    @property
-    def seed(self) -> int:
-        """The render's random-number key ``rng_seed`` (``PMCERE(seed=)``; :meth:`run_pilot` reads it)."""
-        return self.rng_seed
-
     @property
     def stats(self) -> dict:
         """result.stats (filled by :meth:`finish_stats`)."""
@@ -241,8 +235,6 @@ class PMCERE:
                 self._finish(stop)
         self.statistics.add_time("elimination", time.perf_counter() - t0)
 
-    eliminate = roulette   # the old name (benchmarks/bench_pmc.py)
-
     def _finish(self, slots):
         """The chains in ``slots`` stopped: their deposits go to their seeds, the slots are freed."""
         m = self.members
@@ -314,7 +306,7 @@ class PMCERE:
     def run_pilot(self):
         """Exact mode: adapt α on a separate pilot population whose deposits are discarded, then freeze it."""
         pilot = PMCERE(self.ds, replace(self.settings, adapt_alpha="online", S=1, T=self.settings.pilot_steps),
-                       seed=self.seed ^ 0x9170, defines=self.population.defines)
+                       seed=self.rng_seed ^ 0x9170, defines=self.population.defines)
         pilot.e_d, pilot.E_mean = self.e_d, self.E_mean
         pilot.run(drain=False)
         self.alpha = pilot.alpha.copy()
