@@ -22,15 +22,7 @@
 #include "scene.h"
 
 #include "pmc/constants.h"
-
-/* The class of a complete path from its signature: `interior` non-specular vertices among x1..x_{n-2},
- * whether x1 and x2 are specular (x2 only meaningful when it is interior). See pmc/constants.h. */
-inline int path_class_of(int interior_nonspec, int n_interior, int v1_spec, int v2_spec) {
-    if (interior_nonspec == 0) return PATH_CLASS_EMITTER;
-    if (v1_spec) return PATH_CLASS_GLASS;
-    if (n_interior == 1) return PATH_CLASS_DIRECT;
-    return v2_spec ? PATH_CLASS_CAUSTIC : PATH_CLASS_DIFFUSE;
-}
+#include "pmc/path_class.h"
 
 typedef struct {
     __global PathVertex *verts;  /* MAX_PATH_VERTICES slots of this path, or 0: choose without storing */
@@ -107,9 +99,7 @@ inline void recorder_candidate(PathRecorder *rec, float3 e, int n_vertices, int 
         rec->chosen_n = n_vertices;
         rec->chosen_nee = nee;
         rec->chosen_class = cls;
-        rec->chosen_sig = min(n_vertices, PATH_SIG_N_MASK) | (rec->v1_spec ? PATH_SIG_V1_SPEC : 0) |
-                          (min(rec->n_spec, 127) << PATH_SIG_NSPEC_SHIFT) |
-                          (rec->interior_emitter ? PATH_SIG_INTERIOR_EMITTER : 0);
+        rec->chosen_sig = path_signature(n_vertices, rec->v1_spec, rec->n_spec, rec->interior_emitter);
         if (nee) {
             PathVertex v;
             v.p = (float4)(ls->p, 1.0f);

@@ -25,15 +25,17 @@
 /* ---- path signature (the seed kernel's sig_out): decides membership of the caustic class 𝒞 ------
  * bits 0-7: vertex count n; bit 8: x1 specular; bits 9-15: specular vertices among x1..x_{n-2};
  * bit 16: an interior vertex lies on a light. 𝒞 (the paths the caustics pool's light tracer produces):
- * n >= CAUSTIC_MIN_VERTICES, x1 non-specular, >= 1 specular vertex, no interior emitter
- * (pools/caustics.py in_caustic_class; kernels/pmc/light_seed.cl). The paper: "the length of the path
+ * n >= CAUSTIC_MIN_VERTICES, x1 non-specular, >= 1 specular vertex, no interior emitter. The one test
+ * in the kernels is in_caustic_class() of kernels/pmc/path_class.h (path_signature() packs the bits);
+ * pools/caustics.py in_caustic_class reads these fields on the host. The paper: "the length of the path
  * must be over 4 vertices"; the other two conditions already imply n >= 4 (E D S L), and the strict
  * reading n > 4 would drop the simplest caustic, a mirror's E D S L, so 4 vertices count. */
 #define CAUSTIC_MIN_VERTICES      4
-#define PATH_SIG_N_MASK           255
-#define PATH_SIG_V1_SPEC          256
+#define PATH_SIG_N_MASK           255     /* bits 0-7, after no shift                         */
+#define PATH_SIG_V1_SPEC          256     /* bit 8                                            */
 #define PATH_SIG_NSPEC_SHIFT      9
-#define PATH_SIG_INTERIOR_EMITTER 65536
+#define PATH_SIG_NSPEC_MASK       127     /* bits 9-15, after the shift (counts saturate here) */
+#define PATH_SIG_INTERIOR_EMITTER 65536   /* bit 16                                           */
 
 /* ---- seed kernel modes ---------------------------------------------------------------------- */
 #define SEED_MODE_ENERGY 0   /* trace, splat the split classes, track, report W and f; no path kept */

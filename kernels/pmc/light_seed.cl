@@ -7,7 +7,8 @@
  *   camera connection has at most MAX_PATH_VERTICES vertices (the eye tracer's maximum). Every
  *   non-specular, non-light hit y_k is connected to the camera; the connection is a candidate when the
  *   eye-first path x = (camera, y_k, y_{k-1}, ..., y_0) is a caustics path: at least CAUSTIC_MIN_VERTICES vertices
- *   (pmc/constants.h: the paper's "over 4"), at least one specular vertex, x1 = y_k non-specular (the paper's criterion; caustic_class_of()).
+ *   (pmc/constants.h: the paper's "over 4"), at least one specular vertex, x1 = y_k non-specular (the paper's criterion:
+ *   in_caustic_class() of pmc/path_class.h, the test the eye seeds' signatures are read with).
  *   Candidate energy (pixel-average radiance at its raster point, times `scale` = N_uniform / N_L):
  *     c_k = scale * N_pixels * beta_k f_s(y_k: y_{k-1} -> camera) |cos_s| * We * |cos_cam| / d^2.
  *   One candidate is kept by reservoir sampling, P(k) = lum(c_k) / W, and carries f = c_k / P(k)
@@ -23,10 +24,6 @@
 #include "integrators/camera_path.h"
 #include "pmc/constants.h"
 #include "pmc/technique_pdf.h"
-
-/* 1: the eye-first path of n vertices with x1 non-specular and `n_spec` specular vertices is a
- * caustics path of the light-traced class (the same test the eye seeds use: pmc/constants.h) */
-inline int is_light_caustic(int n, int n_spec) { return n >= CAUSTIC_MIN_VERTICES && n_spec >= 1; }
 
 /* store the light subpath y_0..y_k with its camera connection eye-first: (camera, y_k, ..., y_0); returns
  * the number of non-specular interior vertices (for path_class_of) */
@@ -107,7 +104,7 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
             const Material *m = &mat;
             if (m->type == MAT_NULL_BSDF) break;
             bool spec = (s.materials[h.material].flags & MAT_FLAG_SPECULAR) != 0;
-            if (!spec && is_light_caustic(k + 2, n_spec)) {
+            if (!spec && in_caustic_class(k + 2, 0, n_spec, 0)) {   /* x1 = y_k; a light ends the path */
                 float px, py, imp;
                 if (camera_project(cam, h.p, &px, &py, &imp)) {
                     float3 dc = cam->origin.xyz - h.p;

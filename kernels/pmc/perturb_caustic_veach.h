@@ -42,12 +42,9 @@ inline float caustic_angle_scale(const SceneData *s, const __global PathVertex *
  * angular density (the common 1 / (2 pi theta sin theta) cancels in the acceptance ratio) */
 inline float caustic_range_weight(float theta, float scale, const __global float *radii,
                                   const __global float *alpha_cdf, int n_comp) {
-    float t = 0.0f, prev = 0.0f;
-    for (int c = 0; c < n_comp; ++c) {
-        float a = alpha_cdf[c] - prev;
-        prev = alpha_cdf[c];
-        if (theta >= LENS_R1 * scale && theta <= radii[c] * scale) t += a / log(radii[c] / LENS_R1);
-    }
+    float t = 0.0f;
+    for (int c = 0; c < n_comp; ++c)
+        if (theta >= LENS_R1 * scale && theta <= radii[c] * scale) t += mixture_alpha(alpha_cdf, c) / log(radii[c] / LENS_R1);
     return t;
 }
 

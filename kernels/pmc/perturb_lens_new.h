@@ -29,19 +29,15 @@
 
 /* raster offset uniform in the disk of radius d (density 1 / (pi d^2)) */
 inline float2 lens_new_offset(float2 u, float d) {
-    float r = d * sqrt(u.x);
-    float phi = 2.0f * PI_F * u.y;
-    return (float2)(r * cos(phi), r * sin(phi));
+    return polar_offset(d * sqrt(u.x), u.y);
 }
 
 /* the mixture's density per unit raster area of an offset of length r (depends on r only) */
 inline float lens_new_density(float r, const __global float *radii, const __global float *alpha_cdf, int n_comp) {
-    float t = 0.0f, prev = 0.0f;
+    float t = 0.0f;
     for (int c = 0; c < n_comp; ++c) {
-        float a = alpha_cdf[c] - prev;
-        prev = alpha_cdf[c];
         float d = radii[c];
-        if (r <= d) t += a / (PI_F * d * d);
+        if (r <= d) t += mixture_alpha(alpha_cdf, c) / (PI_F * d * d);
     }
     return t;
 }

@@ -12,21 +12,17 @@
 
 /* raster offset of component with radius d: r log-uniform in [LENS_R1, d], angle uniform */
 inline float2 lens_offset(float2 u, float d) {
-    float r = LENS_R1 * exp(u.x * log(d / LENS_R1));
-    float phi = 2.0f * PI_F * u.y;
-    return (float2)(r * cos(phi), r * sin(phi));
+    return polar_offset(LENS_R1 * exp(u.x * log(d / LENS_R1)), u.y);
 }
 
 /* the mixture's transition density per unit raster area of an offset of length r:
  * sum_c alpha_c [LENS_R1 <= r <= d_c] / (2 pi r^2 ln(d_c / LENS_R1)); it depends on r only, so
  * T(x -> y) = T(y -> x) */
 inline float lens_density(float r, const __global float *radii, const __global float *alpha_cdf, int n_comp) {
-    float t = 0.0f, prev = 0.0f;
+    float t = 0.0f;
     for (int c = 0; c < n_comp; ++c) {
-        float a = alpha_cdf[c] - prev;
-        prev = alpha_cdf[c];
         float d = radii[c];
-        if (r >= LENS_R1 && r <= d) t += a / (2.0f * PI_F * r * r * log(d / LENS_R1));
+        if (r >= LENS_R1 && r <= d) t += mixture_alpha(alpha_cdf, c) / (2.0f * PI_F * r * r * log(d / LENS_R1));
     }
     return t;
 }

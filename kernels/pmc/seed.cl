@@ -15,6 +15,7 @@
 #include "integrators/camera_path.h"
 #include "film.h"
 #include "pmc/constants.h"
+#include "pmc/path_class.h"
 #include "pmc/technique_pdf.h"
 
 __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int pool,

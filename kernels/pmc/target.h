@@ -41,6 +41,18 @@ inline int mixture_component(float u, const __global float *alpha_cdf, int n_com
     return c;
 }
 
+/* alpha_c, the probability of component c, from the inclusive cumulative alpha_cdf (the densities'
+ * sums over the components) */
+inline float mixture_alpha(const __global float *alpha_cdf, int c) {
+    return alpha_cdf[c] - (c > 0 ? alpha_cdf[c - 1] : 0.0f);
+}
+
+/* the raster offset of length r at angle 2 pi u_phi (the lens perturbations' offsets) */
+inline float2 polar_offset(float r, float u_phi) {
+    float phi = 2.0f * PI_F * u_phi;
+    return (float2)(r * cos(phi), r * sin(phi));
+}
+
 /* colour c_i of vertex v between neighbours at p_prev and p_next (has_next = 0 for the light end) */
 inline float3 vertex_colour(const SceneData *s, const PathVertex *v, float3 p_prev, float3 p_next, int has_next) {
     float3 p = v->p.xyz;

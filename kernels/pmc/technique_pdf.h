@@ -32,13 +32,6 @@
 #include "scene.h"
 #include "pmc/constants.h"
 
-/* membership in the caustic class from a path signature (pools/caustics.py in_caustic_class) */
-inline int sig_in_caustic_class(int sig) {
-    int n = sig & PATH_SIG_N_MASK;
-    int nspec = (sig >> PATH_SIG_NSPEC_SHIFT) & 127;
-    return n >= CAUSTIC_MIN_VERTICES && !(sig & PATH_SIG_V1_SPEC) && nspec >= 1 && !(sig & PATH_SIG_INTERIOR_EMITTER);
-}
-
 typedef struct { float pE, pL; } TechniquePdfs;
 
 /* reduced densities (no G_a) of the stored path x of n vertices; from_light only selects a planted

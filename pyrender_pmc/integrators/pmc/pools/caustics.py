@@ -37,13 +37,15 @@ from .base import Pool, SeedBatch
 
 
 def in_caustic_class(sig) -> np.ndarray:
-    """Membership in 𝒞 from the seed kernel's path signatures (PATH_SIG_*, kernels/pmc/constants.h)."""
+    """Membership in 𝒞 from the seed kernel's path signatures: the fields and the test of
+    sig_in_caustic_class / in_caustic_class in kernels/pmc/path_class.h, with the layout's masks and
+    shifts (PATH_SIG_*) and CAUSTIC_MIN_VERTICES read from kernels/pmc/constants.h."""
     sig = np.asarray(sig, np.int64)
     n = sig & K.PATH_SIG_N_MASK
-    v1 = (sig & K.PATH_SIG_V1_SPEC) != 0
-    nspec = (sig >> K.PATH_SIG_NSPEC_SHIFT) & 127
-    emit = (sig & K.PATH_SIG_INTERIOR_EMITTER) != 0
-    return (n >= K.CAUSTIC_MIN_VERTICES) & ~v1 & (nspec >= 1) & ~emit
+    v1_spec = (sig & K.PATH_SIG_V1_SPEC) != 0
+    n_spec = (sig >> K.PATH_SIG_NSPEC_SHIFT) & K.PATH_SIG_NSPEC_MASK
+    interior_emitter = (sig & K.PATH_SIG_INTERIOR_EMITTER) != 0
+    return (n >= K.CAUSTIC_MIN_VERTICES) & ~v1_spec & (n_spec >= 1) & ~interior_emitter
 
 
 def caustic_weights(mode: str, R_G2C: float, n_pixels: int, n_uniform: int, n_L: int):
