@@ -21,8 +21,10 @@
 
 #include "scene.h"
 
+#include "integrators/path_ends.h"
 #include "pmc/constants.h"
 #include "pmc/path_class.h"
+#include "pmc/seed_record.h"
 
 typedef struct {
     __global PathVertex *verts;  /* MAX_PATH_VERTICES slots of this path, or 0: choose without storing */
@@ -44,13 +46,7 @@ typedef struct {
 } PathRecorder;
 
 inline void recorder_begin(PathRecorder *rec, const __global Camera *cam, float3 d) {
-    PathVertex v;
-    v.p = cam->origin; v.p.w = 1.0f;
-    v.ng = (float4)(cam->forward.xyz, 0.0f);
-    v.ns = (float4)(d, 0.0f);   /* the camera vertex's ns holds the unit direction of the camera ray */
-    v.u = 0.0f; v.v = 0.0f; v.prim = -1; v.material = -1; v.flags = VTX_CAMERA; v.light = -1;
-    v.pad0 = 0; v.pad1 = 0;
-    if (rec->verts) rec->verts[0] = v;
+    if (rec->verts) rec->verts[0] = camera_vertex(cam, d);
     rec->W = 0.0f;
     rec->chosen_e = (float3)(0.0f);
     rec->chosen_n = 0;
@@ -86,31 +82,19 @@ inline void recorder_candidate(PathRecorder *rec, float3 e, int n_vertices, int 
     if (nee) e *= PMC_TEST_SEED_NEE_SCALE;  /* deliberately wrong seed energy, only for the test that must catch it */
 #endif
     float l = luminance(e);
-    if (!(l > 0.0f) || !isfinite(l)) return;
+    if (!reservoir_candidate(l)) return;
     int cls = path_class_of(rec->nonspec, n_vertices - 2, rec->v1_spec, rec->v2_spec);
     if (cls & rec->split_mask) {   /* estimated by path tracing, never redistributed */
         rec->split_e += e;
         return;
     }
-    rec->W += l;
-    float u = rng_next4(&rec->rng).x;
-    if (u * rec->W < l) {  /* keep with probability l / W (reservoir sampling) */
+    if (reservoir_offer(&rec->W, l, &rec->rng)) {  /* keep with probability l / W (pmc/seed_record.h) */
         rec->chosen_e = e;
         rec->chosen_n = n_vertices;
         rec->chosen_nee = nee;
         rec->chosen_class = cls;
         rec->chosen_sig = path_signature(n_vertices, rec->v1_spec, rec->n_spec, rec->interior_emitter);
-        if (nee) {
-            PathVertex v;
-            v.p = (float4)(ls->p, 1.0f);
-            v.ng = (float4)(ls->n, 0.0f);
-            v.ns = (float4)(ls->n, 0.0f);
-            v.u = ls->b.x; v.v = ls->b.y;
-            v.prim = ls->prim; v.material = ls->material; v.light = ls->light;
-            v.flags = VTX_EMITTER | VTX_DIFFUSE;  /* light end vertex (a light's own BSDF is never used there) */
-            v.pad0 = 0; v.pad1 = 0;
-            rec->light_vtx = v;
-        }
+        if (nee) rec->light_vtx = emitter_vertex(ls);   /* the light end vertex */
     }
 }
 

@@ -22,32 +22,11 @@
  *   (pmc/technique_pdf.h, the same function of the stored path as the eye seeds' w_E).
  */
 #include "integrators/camera_path.h"
+#include "integrators/path_ends.h"
 #include "pmc/constants.h"
+#include "pmc/path_class.h"
+#include "pmc/seed_record.h"
 #include "pmc/technique_pdf.h"
-
-/* store the light subpath y_0..y_k with its camera connection eye-first: (camera, y_k, ..., y_0); returns
- * the number of non-specular interior vertices (for path_class_of) */
-inline int store_eye_first(__global PathVertex *out, const __global Camera *cam, const PathVertex *y, int k,
-                           float3 wcam) {
-    int nv = k + 2;
-    PathVertex c0;
-    c0.p = cam->origin; c0.p.w = 1.0f;
-    c0.ng = (float4)(cam->forward.xyz, 0.0f);
-    c0.ns = (float4)(-wcam, 0.0f);
-    c0.u = 0.0f; c0.v = 0.0f; c0.prim = -1; c0.material = -1; c0.flags = VTX_CAMERA; c0.light = -1;
-    c0.pad0 = 0; c0.pad1 = 0;
-    out[0] = c0;
-    PathVertex x1 = y[k];
-    x1.flags &= ~(VTX_INSIDE | VTX_REFRACT);
-    if (dot(wcam, x1.ng.xyz) < 0.0f) x1.flags |= VTX_INSIDE;
-    out[1] = x1;
-    int nonspec = 1;
-    for (int m = 2; m < nv; ++m) {
-        out[m] = y[k + 1 - m];
-        if (m < nv - 1 && !(y[k + 1 - m].flags & VTX_SPECULAR)) nonspec += 1;
-    }
-    return nonspec;
-}
 
 __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global ulong *ids,
                              const __global float *R, const __global int *slots, int n, float scale,
@@ -71,24 +50,11 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
     float3 chosen_wcam = (float3)(0.0f);
     LightSample ls;
     if (s.n_lights > 0 && sample_light(&s, u0.xyz, &ls)) {
-        /* emission direction: cosine-weighted about the emitting side's normal */
-        float3 nl = ls.n;
-        float side_pdf = 1.0f;
+        y[0] = emitter_vertex(&ls);
         float4 u1 = rng_next4(&rl);
-        if (ls.two_sided) { side_pdf = 0.5f; if (u0.w < 0.5f) nl = -nl; }
-        float3 t, b;
-        make_basis(nl, &t, &b);
-        float3 dl = sample_cosine_hemisphere(u1.xy);
-        float3 d = normalize(to_world(dl, nl, t, b));
-        float cos0 = dl.z;
-        PathVertex v0;
-        v0.p = (float4)(ls.p, 1.0f); v0.ng = (float4)(ls.n, 0.0f); v0.ns = (float4)(ls.n, 0.0f);
-        v0.u = ls.b.x; v0.v = ls.b.y; v0.prim = ls.prim; v0.material = ls.material; v0.light = ls.light;
-        v0.flags = VTX_EMITTER | VTX_DIFFUSE; v0.pad0 = 0; v0.pad1 = 0;
-        y[0] = v0;
-        float pdf_dir = pdf_cosine_hemisphere(cos0) * side_pdf;
+        float3 d;
         /* beta: Le cos / (pdf_area pdf_dir), times the BSDF weights so far */
-        float3 beta = (cos0 > 0.0f && pdf_dir > 0.0f) ? ls.radiance * (cos0 / (ls.pdf_area * pdf_dir)) : (float3)(0.0f);
+        float3 beta = sample_emission(&ls, u0.w, u1.xy, &d);
         float3 tp = (float3)(1.0f);
         float3 o = offset_point(&s, ls.p, ls.n, d);
         int n_spec = 0;
@@ -105,23 +71,19 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
             if (m->type == MAT_NULL_BSDF) break;
             bool spec = (s.materials[h.material].flags & MAT_FLAG_SPECULAR) != 0;
             if (!spec && in_caustic_class(k + 2, 0, n_spec, 0)) {   /* x1 = y_k; a light ends the path */
-                float px, py, imp;
-                if (camera_project(cam, h.p, &px, &py, &imp)) {
-                    float3 dc = cam->origin.xyz - h.p;
-                    float d2 = dot(dc, dc);
-                    float3 wc = dc * rsqrt(d2);
-                    float cos_cam = fabs(dot(wc, cam->forward.xyz));
+                CameraConnection cc;
+                if (connect_to_camera(cam, h.p, &cc)) {
+                    float3 wc = cc.w;
                     float3 f = bsdf_eval(m, wo, wc, h.ns, h.ng, TRANSPORT_IMPORTANCE) * fabs(dot(wc, h.ns));
                     if (max3(f) > 0.0f) {
                         rays += 1;
-                        if (!scene_occluded(&s, h.p, h.ng, cam->origin.xyz, -wc)) {
-                            float3 c = beta * f * (scale * (float)(cam->width * cam->height) * imp * cos_cam / d2);
+                        if (camera_visible(&s, h.p, h.ng, &cc)) {
+                            float3 c = beta * f * (scale * (float)(cam->width * cam->height) * cc.imp * cc.cos_cam / cc.d2);
                             float l = luminance(c);
-                            if (l > 0.0f && isfinite(l)) {
+                            if (reservoir_candidate(l)) {
                                 n_cand += 1;
-                                W += l;
-                                if (rng_next4(&rres).x * W < l) {
-                                    chosen_e = c; chosen_k = k; chosen_pos = (float2)(px, py); chosen_wcam = wc;
+                                if (reservoir_offer(&W, l, &rres)) {
+                                    chosen_e = c; chosen_k = k; chosen_pos = (float2)(cc.px, cc.py); chosen_wcam = wc;
                                 }
                             }
                         }
@@ -152,7 +114,7 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
         }
     }
     int ok = chosen_k > 0 && W > 0.0f && isfinite(W);
-    float3 f = ok ? chosen_e * (W / luminance(chosen_e)) : (float3)(0.0f);
+    float3 f = ok ? reservoir_energy(chosen_e, W) : (float3)(0.0f);
     if (mode == SEED_MODE_ENERGY) {
         energy_out[i] = (float4)(f, ok ? W : 0.0f);
         pos_out[i] = chosen_pos;
@@ -161,28 +123,20 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
             float wL = 1.0f;
             if (ok) {
                 __global PathVertex *x = scratch + (size_t)i * MAX_PATH_VERTICES;
-                store_eye_first(x, cam, y, chosen_k, chosen_wcam);
+                store_camera_connection(x, cam, y, chosen_k, chosen_wcam);
                 wL = technique_weight(&s, x, chosen_k + 2, nE, nL, 1);
             }
             w_out[i] = wL;
         }
     } else {
-        PathHeader hh;
-        hh.pool = POOL_CAUSTICS; hh.R = R[i]; hh.pad1 = 0;
-        hh.pixel_x = chosen_pos.x; hh.pixel_y = chosen_pos.y;
+        int nv = chosen_k + 2, cls = 0;
         if (ok) {
             __global PathVertex *out = verts + (size_t)slots[i] * MAX_PATH_VERTICES;
-            int k = chosen_k, nv = k + 2;
-            int nonspec = store_eye_first(out, cam, y, k, chosen_wcam);
-            int v2_spec = (y[k - 1].flags & VTX_SPECULAR) != 0;
-            hh.f = (float4)(f, W);
-            hh.energy = W;
-            hh.n_vertices = nv;
-            hh.path_class = path_class_of(nonspec, nv - 2, 0, v2_spec);
-        } else {
-            hh.f = (float4)(0.0f); hh.energy = 0.0f; hh.n_vertices = 0; hh.path_class = 0;
+            int nonspec = store_camera_connection(out, cam, y, chosen_k, chosen_wcam);
+            int v2_spec = (y[chosen_k - 1].flags & VTX_SPECULAR) != 0;
+            cls = path_class_of(nonspec, nv - 2, 0, v2_spec);
         }
-        hdr[slots[i]] = hh;
+        hdr[slots[i]] = seed_header(ok, POOL_CAUSTICS, R[i], chosen_pos, f, W, nv, cls);
     }
     atomic_add(&ray_acc[i & 63], rays);
 }

@@ -16,6 +16,7 @@
 #include "film.h"
 #include "pmc/constants.h"
 #include "pmc/path_class.h"
+#include "pmc/seed_record.h"
 #include "pmc/technique_pdf.h"
 
 __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int pool,
@@ -39,7 +40,7 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
     uint rays = 0;
     float3 L = trace_camera_path(&s, pos.x, pos.y, seed, path_id, &rays, &rec);
     int ok = rec.chosen_n > 0 && rec.W > 0.0f && isfinite(rec.W);
-    float3 f = ok ? rec.chosen_e * (rec.W / luminance(rec.chosen_e)) : (float3)(0.0f);
+    float3 f = ok ? reservoir_energy(rec.chosen_e, rec.W) : (float3)(0.0f);
     if (mode == SEED_MODE_ENERGY) {
         energy_out[i] = (float4)(f, ok ? rec.W : 0.0f);
         split_out[i] = (float4)(rec.split_e, luminance(rec.split_e));
@@ -68,22 +69,8 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
             }
         }
     } else {
-        PathHeader h;
-        h.pixel_x = pos.x; h.pixel_y = pos.y;
-        h.pool = pool; h.R = R[i]; h.pad1 = 0;
-        if (ok) {
-            if (rec.chosen_nee) rec.verts[rec.chosen_n - 1] = rec.light_vtx;
-            h.f = (float4)(f, rec.W);
-            h.energy = rec.W;
-            h.n_vertices = rec.chosen_n;
-            h.path_class = rec.chosen_class;
-        } else {
-            h.f = (float4)(0.0f);
-            h.energy = 0.0f;
-            h.n_vertices = 0;
-            h.path_class = 0;
-        }
-        hdr[slots[i]] = h;
+        if (ok && rec.chosen_nee) rec.verts[rec.chosen_n - 1] = rec.light_vtx;
+        hdr[slots[i]] = seed_header(ok, pool, R[i], pos, f, rec.W, rec.chosen_n, rec.chosen_class);
     }
     atomic_add(&ray_acc[i & 63], rays);
 }

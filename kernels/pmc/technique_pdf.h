@@ -30,6 +30,7 @@
 #define PYRENDER_PMC_PMC_TECHNIQUE_PDF_H
 
 #include "scene.h"
+#include "integrators/path_ends.h"
 #include "pmc/constants.h"
 
 typedef struct { float pE, pL; } TechniquePdfs;
@@ -45,14 +46,9 @@ inline TechniquePdfs technique_pdfs(const SceneData *s, const __global PathVerte
     if (xl.light < 0) return r;
     const __global Camera *cam = s->camera;
     /* eye: the raster point, uniform in its pixel, as a density of x1 */
-    float px, py, imp;
-    float3 p1 = x[1].p.xyz;
-    if (!camera_project(cam, p1, &px, &py, &imp)) return r;
-    float3 dc = p1 - cam->origin.xyz;
-    float d2 = dot(dc, dc);
-    float3 w01 = dc * rsqrt(d2);
-    float pE = (float)(cam->width * cam->height) * imp * fabs(dot(w01, cam->forward.xyz)) *
-               fabs(dot(w01, x[1].ng.xyz)) / d2;
+    CameraConnection cc;
+    if (!connect_to_camera(cam, x[1].p.xyz, &cc)) return r;
+    float pE = (float)(cam->width * cam->height) * cc.imp * cc.cos_cam * fabs(dot(cc.w, x[1].ng.xyz)) / cc.d2;
     /* light: the point and the cosine-weighted emission toward x_{n-2} */
     const __global EmissiveTri *L = &s->lights[xl.light];
     float pA_light = light_pdf_area(s, xl.light);
