@@ -13,10 +13,17 @@
 
 #include "common/atomics.h"
 
-inline void splat_add(__global float4 *splat, int width, int height, float x, float y, float3 v) {
+/* the row-major index of the pixel that holds raster point (x, y) of a width x height film, -1 outside it */
+inline int raster_pixel(int width, int height, float x, float y) {
     int ix = (int)floor(x), iy = (int)floor(y);
-    if (ix < 0 || iy < 0 || ix >= width || iy >= height) return;
-    volatile __global float *p = (volatile __global float *)&splat[iy * width + ix];
+    if (ix < 0 || iy < 0 || ix >= width || iy >= height) return -1;
+    return iy * width + ix;
+}
+
+inline void splat_add(__global float4 *splat, int width, int height, float x, float y, float3 v) {
+    int pix = raster_pixel(width, height, x, y);
+    if (pix < 0) return;
+    volatile __global float *p = (volatile __global float *)&splat[pix];
     atomic_add_float(p + 0, v.x);
     atomic_add_float(p + 1, v.y);
     atomic_add_float(p + 2, v.z);

@@ -259,7 +259,7 @@ def test_bad_pmc_options_are_refused(cbox, opts, match):
 
 # ---- deposits of chains started from exact samples equal the target ----------------------------------
 def _deposit_image(ctx, defines=None, P=30_000):
-    from test_pmc_lens import exact_samples, floor_paths, floor_scene
+    from pmc_probes import exact_samples, floor_paths, floor_scene
     from pyrender_pmc.scene.device import camera_record
     res = 32
     sc = floor_scene(res)
@@ -340,7 +340,7 @@ def test_chain_deposits_equal_the_target(ctx):
 def _seed_cells(ctx, defines=None, n=200_000, res=16):
     """E[W φ(kept path)] over seeds at uniform raster points vs (1/A_img) ∫∫ C φ by Monte Carlo on the
     analytic target, for φ = (4x4 image blocks) x (light point near / far from the floor point): per-cell z."""
-    from test_pmc_lens import LIGHT, floor_scene, target
+    from pmc_probes import LIGHT, floor_scene, target
     from pyrender_pmc.scene.device import camera_record
     sc = floor_scene(res)
     ds = DeviceScene(sc, ctx)

@@ -27,44 +27,16 @@ from scipy import stats
 import pyrender_pmc as pp
 from pyrender_pmc import layout
 from pyrender_pmc.integrators.pmc import PMCSettings
-from pyrender_pmc.program import get_program
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from test_pmc_lens import (CLIGHT, DEFINES, LE, LIGHT, VTX_REFRACT, camera_rays, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_SPECULAR, _buf, _final_chi2, _path_buf,
-                           _reverse_probe, caustic_exact_samples, exact_samples, floor_paths, floor_scene, mirror_scene,
-                           ds_maxv, run_chains, seed_paths, set_camera_vertex, set_vertex)
+from pmc_probes import cbox_ds  # noqa: F401 (a fixture: pytest finds it in this module)
+from pmc_probes import (LE, LIGHT, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, ReverseProbe,
+                        camera_rays, caustic_exact_samples, ds_maxv, exact_samples, final_chi2, find_paths, floor_start,
+                        mirror_paths, mirror_scene, run_chains, run_proposals, seed_paths, set_camera_vertex,
+                        set_vertex, signature)
 
-VTX_INSIDE = 32
 RADII = np.array([2.0, 4.0, 8.0], np.float32)
 ALPHA = np.array([0.5, 0.3, 0.2])
-
-
-def signature(path):
-    return "".join("L" if (f & VTX_EMITTER) else ("S" if (f & VTX_SPECULAR) else "D") for f in path["flags"][1:])
-
-
-def find_paths(v, h, sig, margin=0.0, res=128, count=1):
-    out = []
-    for i in range(len(h)):
-        n = h["n_vertices"][i]
-        if n != len(sig) + 1 or signature(v[i, :n]) != sig:
-            continue
-        px, py = float(h["pixel_x"][i]), float(h["pixel_y"][i])
-        if min(px, py, res - px, res - py) < margin:
-            continue
-        out.append((v[i, :n].copy(), px, py))
-        if len(out) == count:
-            break
-    if not out:
-        raise AssertionError(f"no seed path of form E{sig}")
-    return out
-
-
-@pytest.fixture(scope="module")
-def cbox_ds(ctx, cbox_path):
-    sc = pp.load_scene(cbox_path)
-    sc.max_segments = MAXV - 1
-    return DeviceScene(sc, ctx, resolution=(128, 128))
 
 
 @pytest.fixture(scope="module")
@@ -76,20 +48,9 @@ def cbox_seeds(cbox_ds):
 
 def test_lens_new_first_vertex_density(ctx, cbox_ds, cbox_seeds):
     (path, px, py), = find_paths(*cbox_seeds, "DSSL", margin=9)
-    n, chunk = 1_000_000, 1 << 16
-    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
-    cdf = np.cumsum(ALPHA).astype(np.float32)
-    cdf[-1] = 1
-    xb, rb, cb = _path_buf(ctx, path), _buf(ctx, RADII), _buf(ctx, cdf)
-    scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, chunk * MAXV * layout.PATH_VERTEX.itemsize)
-    out = np.empty((n, 2, 4), np.float32)
-    for k in range(0, n, chunk):
-        m = min(chunk, n - k)
-        part = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, m * 32)
-        prg.probe_lens_new_proposals(ctx.queue, (m,), None, *cbox_ds.args(), np.uint32(31 + k), xb, np.float32(px),
-                                     np.float32(py), np.int32(len(path)), rb, cb, np.int32(3), np.int32(m), scratch,
-                                     part)
-        cl.enqueue_copy(ctx.queue, out[k:k + m], part)
+    n = 1_000_000
+    out = run_proposals(ctx, cbox_ds, "probe_lens_new_proposals", path, px, py, RADII, ALPHA, n, chunk=1 << 16,
+                        seed=31, rows=2)
     assert np.all(out[:, 1, 3] == len(path) - 1 + 1)  # h = n: the last chain is re-traced to a new light point
     dx, dy = out[:, 1, 0].astype(np.float64), out[:, 1, 1].astype(np.float64)
     assert np.all(np.isfinite(dx)), "every eye ray hits the closed box"
@@ -137,22 +98,14 @@ def test_lens_new_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds, sig):
     for path, px, py in paths:
         # the seeds' tracer offsets its rays along the normal, the re-trace along the ray: a seed is ~eps off
         # the family the retrace moves in. Project it first (a zero move; what any accepted move gives).
-        prg, xb, yb, zb, ob = _reverse_probe(ctx, path, out_bytes=32)
-        prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(px), np.float32(py),
-                                   np.int32(len(path)), np.float32(0), np.float32(0), yb, zb, ob)
-        proj = np.empty(MAXV, layout.PATH_VERTEX)
-        cl.enqueue_copy(ctx.queue, proj, yb)
-        o = np.empty((2, 4), np.float32)
-        cl.enqueue_copy(ctx.queue, o, ob)
+        first = ReverseProbe(ctx, cbox_ds, path, rows=2)
+        o = first.move("probe_lens_new_reverse", px, py, 0, 0)
         if o[0, 0] != 1:
             continue
-        prg, xb, yb, zb, ob = _reverse_probe(ctx, proj[:len(path)], out_bytes=32)
+        probe = ReverseProbe(ctx, cbox_ds, first.moved_path()[:len(path)], rows=2)
         for _ in range(40):
             d = rng.uniform(-2.5, 2.5, 2).astype(np.float32)
-            prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(px), np.float32(py),
-                                       np.int32(len(path)), d[0], d[1], yb, zb, ob)
-            o = np.empty((2, 4), np.float32)
-            cl.enqueue_copy(ctx.queue, o, ob)
+            o = probe.move("probe_lens_new_reverse", px, py, d[0], d[1])
             assert o[0, 3] >= 1, "every path form is perturbable"
             if o[0, 0] in (0, 2):
                 continue  # the forward move itself was impossible, or gave a path with C = 0
@@ -169,12 +122,7 @@ def test_lens_new_reverse_move_returns_the_path(ctx, cbox_ds, cbox_seeds, sig):
 
 def run_floor_chains(ctx, defines=None, P=100_000):
     res = 32
-    sc = floor_scene(res)
-    ds = DeviceScene(sc, ctx)
-    cam = camera_record(sc)[0]
-    rng = np.random.default_rng(41)
-    u, y, x1 = exact_samples(cam, P, rng, res)
-    v = floor_paths(sc, cam, u, y, x1)
+    ds, cam, rng, u, v = floor_start(ctx, P, seed=41, res=res)
     final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), lens="new",
                                                     adapt_alpha="off"), seed=43, defines=defines)
     u2, _, _ = exact_samples(cam, 4 * P, rng, res)
@@ -198,16 +146,7 @@ def tilted_quad():
 
 
 def tilted_scene(res):
-    return pp.load_scene({
-        "camera": {"origin": [0.0, 2.0, -4.0], "target": [0.0, 0.0, 0.5], "fov": 40, "resolution": [res, res]},
-        "materials": {"floor": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}, "k": {"type": "null"},
-                      "mirror": {"type": "mirror", "reflectance": [0.9, 0.9, 0.9]}},
-        "shapes": [{"type": "quad", "material": "floor",
-                    "vertices": [[-50, 0, -50], [-50, 0, 50], [50, 0, 50], [50, 0, -50]]},
-                   {"type": "quad", "material": "mirror", "vertices": tilted_quad().tolist()},
-                   {"type": "quad", "material": "k", "emission": [LE] * 3, "vertices": CLIGHT.tolist()}],
-        "integrator": {"max_segments": 3},
-    })
+    return mirror_scene(res, tilted_quad().tolist())
 
 
 def tilted_target(cam, u, y):
@@ -248,11 +187,7 @@ def run_mirror_chains(ctx, defines=None, P=100_000, tilted=True, launches=4):
     cam = camera_record(sc)[0]
     rng = np.random.default_rng(47)
     u, y, x1, m = sampler(cam, P, rng, res)
-    v = np.zeros((P, 4), layout.PATH_VERTEX)
-    set_camera_vertex(v, cam, u)
-    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
-    set_vertex(v, 2, m, TILT_N if tilted else (0, -1, 0), VTX_SPECULAR, sc.material_index("mirror"), prim=2)
-    set_vertex(v, 3, y, (0, 1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=4, light=0)
+    v = mirror_paths(sc, cam, u, y, x1, m, TILT_N if tilted else (0, -1, 0))
     final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(4.0, 12.0), lens="new",
                                                     adapt_alpha="off"), seed=53, defines=defines, launches=launches)
     u2 = sampler(cam, 4 * P, rng, res)[0]
@@ -271,7 +206,7 @@ def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
     acc = st["lens_new_accepted"] / st["lens_new_tried"]
     assert 0.2 < acc < 0.99, acc
     assert np.median(np.hypot(*(final - u).T)) > 1.0
-    chi2, p, cells = _final_chi2(u, final, u2, res)
+    chi2, p, cells = final_chi2(u, final, u2, res)
     assert p > 1e-3, f"{scene}: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
 
 
@@ -280,7 +215,7 @@ def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
 @pytest.mark.parametrize("scene", ["floor", "slab"])
 def test_lens_new_invariance_check_detects_a_wrong_link_geometry(ctx, scene):
     u, final, u2, st, res = SCENES[scene](ctx, defines={DEFECT[scene]: 1})
-    chi2, p, cells = _final_chi2(u, final, u2, res)
+    chi2, p, cells = final_chi2(u, final, u2, res)
     assert p < 1e-6, f"{scene}: a wrong link geometry was not detected: chi2 {chi2:.1f} over {cells} cells"
 
 
@@ -309,23 +244,12 @@ def lens_new_ratios_vs_fd(ctx, defines=None, n=4096):
     cam = camera_record(sc)[0]
     rng = np.random.default_rng(61)
     u, y, x1, m = tilted_exact_samples(cam, 8, rng, res)
-    prg = get_program(ctx, "testing/pmc_probe.cl", {**DEFINES, **(defines or {})})
-    cdf = np.array([0.5, 1.0], np.float32)
-    rb, cb = _buf(ctx, np.array([1.0, 3.0], np.float32)), _buf(ctx, cdf)
     scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, n * MAXV * layout.PATH_VERTEX.itemsize)
     kern, ref = [], []
     for k in range(len(u)):
-        v = np.zeros((1, 4), layout.PATH_VERTEX)
-        set_camera_vertex(v, cam, u[k:k + 1])
-        set_vertex(v, 1, x1[k:k + 1], (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
-        set_vertex(v, 2, m[k:k + 1], TILT_N, VTX_SPECULAR, sc.material_index("mirror"), prim=2)
-        set_vertex(v, 3, y[k:k + 1], (0, 1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=4, light=0)
-        xb = _path_buf(ctx, v[0])
-        ob = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, n * 32)
-        prg.probe_lens_new_proposals(ctx.queue, (n,), None, *ds.args(), np.uint32(5 + k), xb, np.float32(u[k, 0]),
-                                     np.float32(u[k, 1]), np.int32(4), rb, cb, np.int32(2), np.int32(n), scratch, ob)
-        out = np.empty((n, 2, 4), np.float32)
-        cl.enqueue_copy(ctx.queue, out, ob)
+        v = mirror_paths(sc, cam, u[k:k + 1], y[k:k + 1], x1[k:k + 1], m[k:k + 1], TILT_N)
+        out = run_proposals(ctx, ds, "probe_lens_new_proposals", v[0], u[k, 0], u[k, 1], [1.0, 3.0], [0.5, 0.5], n,
+                            chunk=n, seed=5 + k, rows=2, defines=defines, scratch=scratch)
         ys = np.empty((n, MAXV), layout.PATH_VERTEX)
         cl.enqueue_copy(ctx.queue, ys, scratch)
         ok = (out[:, 0, 3] == 1) & (out[:, 1, 2] > 0)
@@ -476,20 +400,9 @@ def test_lens_new_rebounced_vertex_density(ctx, cbox_path, cbox_ds, cbox_seeds):
     geo = _cbox_geometry(cbox_path)
     (path, px, py), = find_paths(*cbox_seeds, "DSSL", margin=9)
     x2 = path[2]["p"][:3].astype(np.float64)
-    n, chunk = 1_000_000, 1 << 16
-    prg = get_program(ctx, "testing/pmc_probe.cl", DEFINES)
-    cdf = np.cumsum(ALPHA).astype(np.float32)
-    cdf[-1] = 1
-    xb, rb, cb = _path_buf(ctx, path), _buf(ctx, RADII), _buf(ctx, cdf)
-    scratch = cl.Buffer(ctx.context, cl.mem_flags.READ_WRITE, chunk * MAXV * layout.PATH_VERTEX.itemsize)
-    out = np.empty((n, 3, 4), np.float32)
-    for k in range(0, n, chunk):
-        m = min(chunk, n - k)
-        part = cl.Buffer(ctx.context, cl.mem_flags.WRITE_ONLY, m * 48)
-        prg.probe_lens_new_vertices(ctx.queue, (m,), None, *cbox_ds.args(), np.uint32(77 + k), xb, np.float32(px),
-                                    np.float32(py), np.int32(len(path)), rb, cb, np.int32(3), np.int32(m),
-                                    np.int32(3), np.int32(4), scratch, part)
-        cl.enqueue_copy(ctx.queue, out[k:k + m], part)
+    n = 1_000_000
+    out = run_proposals(ctx, cbox_ds, "probe_lens_new_vertices", path, px, py, RADII, ALPHA, n, chunk=1 << 16,
+                        seed=77, rows=3, extra=(np.int32(3), np.int32(4)))
     ok_k = out[:, 0, 2] == 1
     uk = np.array([px, py]) + out[:, 0, :2].astype(np.float64)
     x3k, x4k = out[:, 1, :3].astype(np.float64), out[:, 2, :3].astype(np.float64)
@@ -716,15 +629,10 @@ def _spec_light_path(ctx, cbox_ds, cbox_path, form):
         set_vertex(v, j + 1, p[i0:i0 + 1], (p[i0] - c) / R, flags, glass, prim=-1)
     set_vertex(v, n - 1, lp[i0:i0 + 1], (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("light"), light=0)
     # project onto the kernel's family (a zero move; it re-traces every vertex, prims and records included)
-    prg, xb, yb, zb, ob = _reverse_probe(ctx, v[0], out_bytes=32)
-    prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(U[i0, 0]), np.float32(U[i0, 1]),
-                               np.int32(n), np.float32(0), np.float32(0), yb, zb, ob)
-    o = np.empty((2, 4), np.float32)
-    cl.enqueue_copy(ctx.queue, o, ob)
+    probe = ReverseProbe(ctx, cbox_ds, v[0], rows=2)
+    o = probe.move("probe_lens_new_reverse", U[i0, 0], U[i0, 1], 0, 0)
     assert o[0, 0] == 1 and o[0, 3] == n, o  # the kernel re-traces it to the light, h = n
-    proj = np.empty(MAXV, layout.PATH_VERTEX)
-    cl.enqueue_copy(ctx.queue, proj, yb)
-    proj = proj[:n]
+    proj = probe.moved_path()[:n]
     assert signature(proj) == form
     for j, p in enumerate(verts + [lp]):
         assert np.linalg.norm(proj[j + 1]["p"][:3] - p[i0]) < 0.05, (j, proj[j + 1]["p"], p[i0])
@@ -737,15 +645,12 @@ def test_lens_new_moves_specular_light_paths_reversibly(ctx, cbox_ds, cbox_path,
     vertex but the camera moves, and the reverse move returns the path to 1e-4 of the box size"""
     path, u0, U = _spec_light_path(ctx, cbox_ds, cbox_path, form)
     rng = np.random.default_rng(9)
-    prg, xb, yb, zb, ob = _reverse_probe(ctx, path, out_bytes=32)
+    probe = ReverseProbe(ctx, cbox_ds, path, rows=2)
     done = 0
     far = U[np.hypot(*(U - u0).T) > 0.02]
     for k in rng.choice(len(far), min(40, len(far)), replace=False):
         d = (far[k] - u0).astype(np.float32)
-        prg.probe_lens_new_reverse(ctx.queue, (1,), None, *cbox_ds.args(), xb, np.float32(u0[0]), np.float32(u0[1]),
-                                   np.int32(len(path)), d[0], d[1], yb, zb, ob)
-        o = np.empty((2, 4), np.float32)
-        cl.enqueue_copy(ctx.queue, o, ob)
+        o = probe.move("probe_lens_new_reverse", u0[0], u0[1], d[0], d[1])
         if o[0, 0] == 0:
             continue  # numpy's float64 success, the kernel's float32 failure, at the edge of the region
         assert o[0, 0] == 1, f"reverse of a possible move impossible (code {o[0, 0]}, {o[0, 2]})"

@@ -8,9 +8,10 @@
  * MIS weight included (so the candidates sum to the path tracer's estimate). One candidate is kept by
  * weighted reservoir sampling with P(k) = lum(e_k) / W, W = sum_k lum(e_k), and carries energy
  * e_k / P(k) (rgb; its luminance is W): E[e_k / P(k) · [x = x_k]] = e_k summed over k, so the kept
- * path with its energy is an unbiased weighted sample of the same integrand.
+ * path with its energy is an unbiased weighted sample of the same integrand (pmc/seed_record.h, shared
+ * with the light seeds of pmc/light_seed.cl; the path's ends and steps: path_ends.h, path_step.h).
  *
- * Split by path class: candidates whose class (pmc/constants.h, from the S/D signature) is in the
+ * Split by path class: candidates whose class (pmc/path_class.h path_class_of, from the S/D signature) is in the
  * recorder's split_mask are not offered to the reservoir; their energies are summed in split_e, to
  * be deposited as a path-tracing estimate. The reservoir then samples the remaining classes only.
  * Without `verts` the same choice is made (same random numbers) without storing the path: the PMC
@@ -22,6 +23,7 @@
 #include "scene.h"
 
 #include "integrators/path_ends.h"
+#include "integrators/path_step.h"
 #include "pmc/constants.h"
 #include "pmc/path_class.h"
 #include "pmc/seed_record.h"
@@ -176,10 +178,9 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
         }
         /* continue by sampling the BSDF */
         BsdfSample bs;
-        if (!bsdf_sample(m, wo, h.ns, h.ng, (float3)(u0.w, u1.x, u1.y), TRANSPORT_RADIANCE, &bs)) break;
-        if (!(max3(bs.weight) > 0.0f) || !all_finite3(bs.weight)) break;
+        if (!continue_by_bsdf(m, wo, &h, (float3)(u0.w, u1.x, u1.y), TRANSPORT_RADIANCE, &bs)) break;
         beta *= bs.weight;
-        if (rec && rec->verts && bs.delta && bs.lobe == BSDF_LOBE_REFRACT) rec->verts[seg].flags |= VTX_REFRACT;
+        if (rec && rec->verts) rec->verts[seg].flags |= sampled_lobe_flags(&bs);
         if (bs.lobe == BSDF_LOBE_REFRACT) {
             float eta = m->ior;
             eta_scale *= (dot(wo, h.ng) > 0.0f) ? eta * eta : 1.0f / (eta * eta);
@@ -190,8 +191,8 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
         o = offset_point(s, h.p, h.ng, bs.wi);
         d = bs.wi;
         if (seg >= s->rr_start) {
-            float q = fmin(max3(beta) * eta_scale, 0.95f);
-            if (!(u1.z < q)) break;
+            float q;
+            if (!roulette_continues(max3(beta) * eta_scale, u1.z, &q)) break;
             beta /= q;
         }
     }

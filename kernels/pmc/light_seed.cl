@@ -16,13 +16,16 @@
  * mode SEED_MODE_ENERGY: writes (f, W), the raster point and the candidate count.
  * mode SEED_MODE_RECORD: the same path (same random numbers) stored eye-first in the slot, in the
  *   conventions of camera_path.h (camera vertex ns = unit direction to x1; wo of x_m toward x_{m-1};
- *   VTX_REFRACT where the refracted lobe was sampled; the light end vertex as the recorder stores it).
+ *   VTX_REFRACT where the refracted lobe was sampled; the light end vertex an emitter_vertex): the
+ *   camera vertex, the emitter vertex, the emission direction and the camera connection are the shared
+ *   ones of integrators/path_ends.h, the reservoir and the header those of pmc/seed_record.h.
  * balance != 0 (caustic_weights="balance"), ENERGY mode: the kept path is also stored eye-first into
  *   `scratch` (MAX_PATH_VERTICES per work item) and w_out[i] = the light technique's balance weight w_L of it
  *   (pmc/technique_pdf.h, the same function of the stored path as the eye seeds' w_E).
  */
 #include "integrators/camera_path.h"
 #include "integrators/path_ends.h"
+#include "integrators/path_step.h"
 #include "pmc/constants.h"
 #include "pmc/path_class.h"
 #include "pmc/seed_record.h"
@@ -94,20 +97,19 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
             Rng r = rng_init(seed, RNG_PURPOSE_BSDF, path_id, (uint)k);
             float4 ub = rng_next4(&r);
             BsdfSample bs;
-            if (!bsdf_sample(m, wo, h.ns, h.ng, ub.xyz, TRANSPORT_IMPORTANCE, &bs)) break;
-            if (!(max3(bs.weight) > 0.0f) || !all_finite3(bs.weight)) break;
+            if (!continue_by_bsdf(m, wo, &h, ub.xyz, TRANSPORT_IMPORTANCE, &bs)) break;
             /* y_k's eye-side direction is the one just sampled */
             y[k].flags &= ~VTX_INSIDE;
             if (dot(bs.wi, h.ng) < 0.0f) y[k].flags |= VTX_INSIDE;
-            if (bs.delta && bs.lobe == BSDF_LOBE_REFRACT) y[k].flags |= VTX_REFRACT;
+            y[k].flags |= sampled_lobe_flags(&bs);
             if (spec) n_spec += 1;
             beta *= bs.weight;
             tp *= bs.weight;
             o = offset_point(&s, h.p, h.ng, bs.wi);
             d = bs.wi;
             if (k >= s.rr_start) {
-                float q = fmin(max3(tp), 0.95f);
-                if (!(ub.w < q)) break;
+                float q;
+                if (!roulette_continues(max3(tp), ub.w, &q)) break;
                 beta /= q;
                 tp /= q;
             }

@@ -38,6 +38,17 @@ inline float caustic_angle_scale(const SceneData *s, const __global PathVertex *
     return ll > 0.0f ? rad_per_pixel(s->camera) * le / ll : 0.0f;
 }
 
+/* the perturbation angle of component radius d_c for a path of angle scale `scale`: log-uniform in
+ * [LENS_R1, d_c] x scale */
+inline float caustic_angle(float scale, float u, float radius) {
+    return scale * LENS_R1 * exp(u * log(radius / LENS_R1));
+}
+
+/* the unit direction the caustics perturbation turns: leaving x_{j1} toward the specular chain */
+inline float3 caustic_chain_direction(const __global PathVertex *x, int j1) {
+    return normalize(x[j1 - 1].p.xyz - x[j1].p.xyz);
+}
+
 /* sum_c alpha_c [theta in component c's range] / ln(d_c / LENS_R1): the path-dependent part of the
  * angular density (the common 1 / (2 pi theta sin theta) cancels in the acceptance ratio) */
 inline float caustic_range_weight(float theta, float scale, const __global float *radii,
@@ -124,9 +135,7 @@ inline int caustic_retrace(const SceneData *s, const __global PathVertex *x, int
     y[1] = make_vertex(s, &h1, to_eye);
     *rays += 1;
     if (scene_occluded(s, h1.p, h1.ng, c->origin.xyz, -to_eye)) return 0;
-    PathVertex v0 = x[0];
-    v0.ns = (float4)(-to_eye, 0.0f);
-    y[0] = v0;
+    retrace_camera_vertex(y, x, -to_eye);
     return 1;
 }
 
@@ -146,10 +155,9 @@ inline int caustic_veach_propose(const SceneData *s, const __global PathVertex *
     int j1 = ps->index;
     float scale_x = ps->aux;
     if (!(scale_x > 0.0f)) return 0;
-    float theta = scale_x * LENS_R1 * exp(u.x * log(radii[c] / LENS_R1));
+    float theta = caustic_angle(scale_x, u.x, radii[c]);
     if (!(theta < PI_F)) return 0;
-    float3 w_old = normalize(x[j1 - 1].p.xyz - x[j1].p.xyz);
-    float3 w_new = perturb_direction(w_old, theta, 2.0f * PI_F * u.y);
+    float3 w_new = perturb_direction(caustic_chain_direction(x, j1), theta, 2.0f * PI_F * u.y);
     if (!caustic_retrace(s, x, j1, w_new, y, px, py, rays)) return 0;
     vy->f = caustic_value_cached(s, y, x, j1, n, ps->suffix, &vy->colour);
     float scale_y = caustic_angle_scale(s, y, x, j1);

@@ -108,13 +108,8 @@ inline PathValue lens_new_value(const SceneData *s, const __global PathVertex *a
  * when impossible. y[1] is written as soon as the eye ray hits something (the density test reads it). */
 inline int lens_new_retrace(const SceneData *s, const __global PathVertex *x, int n, int h, float px, float py,
                             __global PathVertex *y, uint *rays) {
-    const __global Camera *cam = s->camera;
-    if (!(px >= 0.0f && py >= 0.0f && px < (float)cam->width && py < (float)cam->height)) return 0;
-    float3 o = cam->origin.xyz;
-    float3 d = normalize(camera_direction(cam, px, py));
-    PathVertex v0 = x[0];
-    v0.ns = (float4)(d, 0.0f);
-    y[0] = v0;
+    float3 o, d;
+    if (!retrace_camera_ray(s->camera, x, px, py, y, &o, &d)) return 0;
     int i = 1;
     for (;;) {
         /* trace from (o, d) through the specular vertices to the next non-specular one (or the light) */

@@ -44,13 +44,8 @@ inline int lens_suitable(const __global PathVertex *x, int n) {
  * blocked). On success *geo = G(y_l, x_{l+1}) scalar part. */
 inline int lens_retrace(const SceneData *s, const __global PathVertex *x, int n, int l, float px, float py,
                         __global PathVertex *y, float *geo, uint *rays) {
-    const __global Camera *cam = s->camera;
-    if (!(px >= 0.0f && py >= 0.0f && px < (float)cam->width && py < (float)cam->height)) return 0;
-    float3 o = cam->origin.xyz;
-    float3 d = normalize(camera_direction(cam, px, py));
-    PathVertex v0 = x[0];
-    v0.ns = (float4)(d, 0.0f);
-    y[0] = v0;
+    float3 o, d;
+    if (!retrace_camera_ray(s->camera, x, px, py, y, &o, &d)) return 0;
     for (int i = 1; i <= l; ++i) {
         SurfaceHit h;
         *rays += 1;

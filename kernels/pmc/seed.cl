@@ -56,9 +56,9 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
         if (all_finite3(rec.split_e) && max3(rec.split_e) > 0.0f)
             splat_add(splat, camera->width, camera->height, pos.x, pos.y, rec.split_e * r);
         if (all_finite3(L)) {
-            int ix = (int)floor(pos.x), iy = (int)floor(pos.y);
-            if (ix >= 0 && iy >= 0 && ix < camera->width && iy < camera->height) {
-                volatile __global float *t = (volatile __global float *)&track[2 * (iy * camera->width + ix)];
+            int pix = raster_pixel(camera->width, camera->height, pos.x, pos.y);
+            if (pix >= 0) {
+                volatile __global float *t = (volatile __global float *)&track[2 * pix];
                 float l = luminance(L);
                 atomic_add_float(t + 0, L.x);
                 atomic_add_float(t + 1, L.y);

@@ -103,6 +103,25 @@ inline float edge_geometry(float3 pa, const PathVertex *b) {
     return d2 > 0.0f ? fabs(dot(b->ng.xyz, d)) * rsqrt(d2) / d2 : 0.0f;
 }
 
+/* y[0] = x's camera vertex with the first segment leaving the eye in unit direction d (the camera vertex's
+ * ns, integrators/path_ends.h) */
+inline void retrace_camera_vertex(__global PathVertex *y, const __global PathVertex *x, float3 d) {
+    PathVertex v0 = x[0];
+    v0.ns = (float4)(d, 0.0f);
+    y[0] = v0;
+}
+
+/* the start of a path re-traced from the eye through raster point (px, py): the eye *o, the ray's unit
+ * direction *d and y[0]; 0 when the point is off the image */
+inline int retrace_camera_ray(const __global Camera *cam, const __global PathVertex *x, float px, float py,
+                              __global PathVertex *y, float3 *o, float3 *d) {
+    if (!(px >= 0.0f && py >= 0.0f && px < (float)cam->width && py < (float)cam->height)) return 0;
+    *o = cam->origin.xyz;
+    *d = normalize(camera_direction(cam, px, py));
+    retrace_camera_vertex(y, x, *d);
+    return 1;
+}
+
 /* the camera's smallest angle per pixel (Mitsuba's radPerPixel) */
 inline float rad_per_pixel(const __global Camera *c) {
     float fy = 2.0f * atan(c->tan_half_fov) / (float)c->height;
