@@ -8,9 +8,10 @@
  * MIS weight included (so the candidates sum to the path tracer's estimate). One candidate is kept by
  * weighted reservoir sampling with P(k) = lum(e_k) / W, W = sum_k lum(e_k), and carries energy
  * e_k / P(k) (rgb; its luminance is W): E[e_k / P(k) · [x = x_k]] = e_k summed over k, so the kept
- * path with its energy is an unbiased weighted sample of the same integrand.
+ * path with its energy is an unbiased weighted sample of the same integrand (pmc/seed_record.h, shared
+ * with the light seeds of pmc/light_seed.cl; the path's ends and steps: path_ends.h, path_step.h).
  *
- * Split by path class: candidates whose class (pmc/constants.h, from the S/D signature) is in the
+ * Split by path class: candidates whose class (pmc/path_class.h path_class_of, from the S/D signature) is in the
  * recorder's split_mask are not offered to the reservoir; their energies are summed in split_e, to
  * be deposited as a path-tracing estimate. The reservoir then samples the remaining classes only.
  * Without `verts` the same choice is made (same random numbers) without storing the path: the PMC
@@ -21,16 +22,11 @@
 
 #include "scene.h"
 
+#include "integrators/path_ends.h"
+#include "integrators/path_step.h"
 #include "pmc/constants.h"
-
-/* The class of a complete path from its signature: `interior` non-specular vertices among x1..x_{n-2},
- * whether x1 and x2 are specular (x2 only meaningful when it is interior). See pmc/constants.h. */
-inline int path_class_of(int interior_nonspec, int n_interior, int v1_spec, int v2_spec) {
-    if (interior_nonspec == 0) return PATH_CLASS_EMITTER;
-    if (v1_spec) return PATH_CLASS_GLASS;
-    if (n_interior == 1) return PATH_CLASS_DIRECT;
-    return v2_spec ? PATH_CLASS_CAUSTIC : PATH_CLASS_DIFFUSE;
-}
+#include "pmc/path_class.h"
+#include "pmc/seed_record.h"
 
 typedef struct {
     __global PathVertex *verts;  /* MAX_PATH_VERTICES slots of this path, or 0: choose without storing */
@@ -52,13 +48,7 @@ typedef struct {
 } PathRecorder;
 
 inline void recorder_begin(PathRecorder *rec, const __global Camera *cam, float3 d) {
-    PathVertex v;
-    v.p = cam->origin; v.p.w = 1.0f;
-    v.ng = (float4)(cam->forward.xyz, 0.0f);
-    v.ns = (float4)(d, 0.0f);   /* the camera vertex's ns holds the unit direction of the camera ray */
-    v.u = 0.0f; v.v = 0.0f; v.prim = -1; v.material = -1; v.flags = VTX_CAMERA; v.light = -1;
-    v.pad0 = 0; v.pad1 = 0;
-    if (rec->verts) rec->verts[0] = v;
+    if (rec->verts) rec->verts[0] = camera_vertex(cam, d);
     rec->W = 0.0f;
     rec->chosen_e = (float3)(0.0f);
     rec->chosen_n = 0;
@@ -94,33 +84,19 @@ inline void recorder_candidate(PathRecorder *rec, float3 e, int n_vertices, int 
     if (nee) e *= PMC_TEST_SEED_NEE_SCALE;  /* deliberately wrong seed energy, only for the test that must catch it */
 #endif
     float l = luminance(e);
-    if (!(l > 0.0f) || !isfinite(l)) return;
+    if (!reservoir_candidate(l)) return;
     int cls = path_class_of(rec->nonspec, n_vertices - 2, rec->v1_spec, rec->v2_spec);
     if (cls & rec->split_mask) {   /* estimated by path tracing, never redistributed */
         rec->split_e += e;
         return;
     }
-    rec->W += l;
-    float u = rng_next4(&rec->rng).x;
-    if (u * rec->W < l) {  /* keep with probability l / W (reservoir sampling) */
+    if (reservoir_offer(&rec->W, l, &rec->rng)) {  /* keep with probability l / W (pmc/seed_record.h) */
         rec->chosen_e = e;
         rec->chosen_n = n_vertices;
         rec->chosen_nee = nee;
         rec->chosen_class = cls;
-        rec->chosen_sig = min(n_vertices, PATH_SIG_N_MASK) | (rec->v1_spec ? PATH_SIG_V1_SPEC : 0) |
-                          (min(rec->n_spec, 127) << PATH_SIG_NSPEC_SHIFT) |
-                          (rec->interior_emitter ? PATH_SIG_INTERIOR_EMITTER : 0);
-        if (nee) {
-            PathVertex v;
-            v.p = (float4)(ls->p, 1.0f);
-            v.ng = (float4)(ls->n, 0.0f);
-            v.ns = (float4)(ls->n, 0.0f);
-            v.u = ls->b.x; v.v = ls->b.y;
-            v.prim = ls->prim; v.material = ls->material; v.light = ls->light;
-            v.flags = VTX_EMITTER | VTX_DIFFUSE;  /* light end vertex (a light's own BSDF is never used there) */
-            v.pad0 = 0; v.pad1 = 0;
-            rec->light_vtx = v;
-        }
+        rec->chosen_sig = path_signature(n_vertices, rec->v1_spec, rec->n_spec, rec->interior_emitter);
+        if (nee) rec->light_vtx = emitter_vertex(ls);   /* the light end vertex */
     }
 }
 
@@ -202,10 +178,9 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
         }
         /* continue by sampling the BSDF */
         BsdfSample bs;
-        if (!bsdf_sample(m, wo, h.ns, h.ng, (float3)(u0.w, u1.x, u1.y), TRANSPORT_RADIANCE, &bs)) break;
-        if (!(max3(bs.weight) > 0.0f) || !all_finite3(bs.weight)) break;
+        if (!continue_by_bsdf(m, wo, &h, (float3)(u0.w, u1.x, u1.y), TRANSPORT_RADIANCE, &bs)) break;
         beta *= bs.weight;
-        if (rec && rec->verts && bs.delta && bs.lobe == BSDF_LOBE_REFRACT) rec->verts[seg].flags |= VTX_REFRACT;
+        if (rec && rec->verts) rec->verts[seg].flags |= sampled_lobe_flags(&bs);
         if (bs.lobe == BSDF_LOBE_REFRACT) {
             float eta = m->ior;
             eta_scale *= (dot(wo, h.ng) > 0.0f) ? eta * eta : 1.0f / (eta * eta);
@@ -216,8 +191,8 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
         o = offset_point(s, h.p, h.ng, bs.wi);
         d = bs.wi;
         if (seg >= s->rr_start) {
-            float q = fmin(max3(beta) * eta_scale, 0.95f);
-            if (!(u1.z < q)) break;
+            float q;
+            if (!roulette_continues(max3(beta) * eta_scale, u1.z, &q)) break;
             beta /= q;
         }
     }

@@ -29,19 +29,15 @@
 
 /* raster offset uniform in the disk of radius d (density 1 / (pi d^2)) */
 inline float2 lens_new_offset(float2 u, float d) {
-    float r = d * sqrt(u.x);
-    float phi = 2.0f * PI_F * u.y;
-    return (float2)(r * cos(phi), r * sin(phi));
+    return polar_offset(d * sqrt(u.x), u.y);
 }
 
 /* the mixture's density per unit raster area of an offset of length r (depends on r only) */
 inline float lens_new_density(float r, const __global float *radii, const __global float *alpha_cdf, int n_comp) {
-    float t = 0.0f, prev = 0.0f;
+    float t = 0.0f;
     for (int c = 0; c < n_comp; ++c) {
-        float a = alpha_cdf[c] - prev;
-        prev = alpha_cdf[c];
         float d = radii[c];
-        if (r <= d) t += a / (PI_F * d * d);
+        if (r <= d) t += mixture_alpha(alpha_cdf, c) / (PI_F * d * d);
     }
     return t;
 }
@@ -112,13 +108,8 @@ inline PathValue lens_new_value(const SceneData *s, const __global PathVertex *a
  * when impossible. y[1] is written as soon as the eye ray hits something (the density test reads it). */
 inline int lens_new_retrace(const SceneData *s, const __global PathVertex *x, int n, int h, float px, float py,
                             __global PathVertex *y, uint *rays) {
-    const __global Camera *cam = s->camera;
-    if (!(px >= 0.0f && py >= 0.0f && px < (float)cam->width && py < (float)cam->height)) return 0;
-    float3 o = cam->origin.xyz;
-    float3 d = normalize(camera_direction(cam, px, py));
-    PathVertex v0 = x[0];
-    v0.ns = (float4)(d, 0.0f);
-    y[0] = v0;
+    float3 o, d;
+    if (!retrace_camera_ray(s->camera, x, px, py, y, &o, &d)) return 0;
     int i = 1;
     for (;;) {
         /* trace from (o, d) through the specular vertices to the next non-specular one (or the light) */

@@ -12,21 +12,17 @@
 
 /* raster offset of component with radius d: r log-uniform in [LENS_R1, d], angle uniform */
 inline float2 lens_offset(float2 u, float d) {
-    float r = LENS_R1 * exp(u.x * log(d / LENS_R1));
-    float phi = 2.0f * PI_F * u.y;
-    return (float2)(r * cos(phi), r * sin(phi));
+    return polar_offset(LENS_R1 * exp(u.x * log(d / LENS_R1)), u.y);
 }
 
 /* the mixture's transition density per unit raster area of an offset of length r:
  * sum_c alpha_c [LENS_R1 <= r <= d_c] / (2 pi r^2 ln(d_c / LENS_R1)); it depends on r only, so
  * T(x -> y) = T(y -> x) */
 inline float lens_density(float r, const __global float *radii, const __global float *alpha_cdf, int n_comp) {
-    float t = 0.0f, prev = 0.0f;
+    float t = 0.0f;
     for (int c = 0; c < n_comp; ++c) {
-        float a = alpha_cdf[c] - prev;
-        prev = alpha_cdf[c];
         float d = radii[c];
-        if (r >= LENS_R1 && r <= d) t += a / (2.0f * PI_F * r * r * log(d / LENS_R1));
+        if (r >= LENS_R1 && r <= d) t += mixture_alpha(alpha_cdf, c) / (2.0f * PI_F * r * r * log(d / LENS_R1));
     }
     return t;
 }
@@ -48,13 +44,8 @@ inline int lens_suitable(const __global PathVertex *x, int n) {
  * blocked). On success *geo = G(y_l, x_{l+1}) scalar part. */
 inline int lens_retrace(const SceneData *s, const __global PathVertex *x, int n, int l, float px, float py,
                         __global PathVertex *y, float *geo, uint *rays) {
-    const __global Camera *cam = s->camera;
-    if (!(px >= 0.0f && py >= 0.0f && px < (float)cam->width && py < (float)cam->height)) return 0;
-    float3 o = cam->origin.xyz;
-    float3 d = normalize(camera_direction(cam, px, py));
-    PathVertex v0 = x[0];
-    v0.ns = (float4)(d, 0.0f);
-    y[0] = v0;
+    float3 o, d;
+    if (!retrace_camera_ray(s->camera, x, px, py, y, &o, &d)) return 0;
     for (int i = 1; i <= l; ++i) {
         SurfaceHit h;
         *rays += 1;

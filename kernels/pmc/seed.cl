@@ -15,6 +15,8 @@
 #include "integrators/camera_path.h"
 #include "film.h"
 #include "pmc/constants.h"
+#include "pmc/path_class.h"
+#include "pmc/seed_record.h"
 #include "pmc/technique_pdf.h"
 
 __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int pool,
@@ -38,7 +40,7 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
     uint rays = 0;
     float3 L = trace_camera_path(&s, pos.x, pos.y, seed, path_id, &rays, &rec);
     int ok = rec.chosen_n > 0 && rec.W > 0.0f && isfinite(rec.W);
-    float3 f = ok ? rec.chosen_e * (rec.W / luminance(rec.chosen_e)) : (float3)(0.0f);
+    float3 f = ok ? reservoir_energy(rec.chosen_e, rec.W) : (float3)(0.0f);
     if (mode == SEED_MODE_ENERGY) {
         energy_out[i] = (float4)(f, ok ? rec.W : 0.0f);
         split_out[i] = (float4)(rec.split_e, luminance(rec.split_e));
@@ -54,9 +56,9 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
         if (all_finite3(rec.split_e) && max3(rec.split_e) > 0.0f)
             splat_add(splat, camera->width, camera->height, pos.x, pos.y, rec.split_e * r);
         if (all_finite3(L)) {
-            int ix = (int)floor(pos.x), iy = (int)floor(pos.y);
-            if (ix >= 0 && iy >= 0 && ix < camera->width && iy < camera->height) {
-                volatile __global float *t = (volatile __global float *)&track[2 * (iy * camera->width + ix)];
+            int pix = raster_pixel(camera->width, camera->height, pos.x, pos.y);
+            if (pix >= 0) {
+                volatile __global float *t = (volatile __global float *)&track[2 * pix];
                 float l = luminance(L);
                 atomic_add_float(t + 0, L.x);
                 atomic_add_float(t + 1, L.y);
@@ -67,22 +69,8 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
             }
         }
     } else {
-        PathHeader h;
-        h.pixel_x = pos.x; h.pixel_y = pos.y;
-        h.pool = pool; h.R = R[i]; h.pad1 = 0;
-        if (ok) {
-            if (rec.chosen_nee) rec.verts[rec.chosen_n - 1] = rec.light_vtx;
-            h.f = (float4)(f, rec.W);
-            h.energy = rec.W;
-            h.n_vertices = rec.chosen_n;
-            h.path_class = rec.chosen_class;
-        } else {
-            h.f = (float4)(0.0f);
-            h.energy = 0.0f;
-            h.n_vertices = 0;
-            h.path_class = 0;
-        }
-        hdr[slots[i]] = h;
+        if (ok && rec.chosen_nee) rec.verts[rec.chosen_n - 1] = rec.light_vtx;
+        hdr[slots[i]] = seed_header(ok, pool, R[i], pos, f, rec.W, rec.chosen_n, rec.chosen_class);
     }
     atomic_add(&ray_acc[i & 63], rays);
 }

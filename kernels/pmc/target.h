@@ -41,6 +41,18 @@ inline int mixture_component(float u, const __global float *alpha_cdf, int n_com
     return c;
 }
 
+/* alpha_c, the probability of component c, from the inclusive cumulative alpha_cdf (the densities'
+ * sums over the components) */
+inline float mixture_alpha(const __global float *alpha_cdf, int c) {
+    return alpha_cdf[c] - (c > 0 ? alpha_cdf[c - 1] : 0.0f);
+}
+
+/* the raster offset of length r at angle 2 pi u_phi (the lens perturbations' offsets) */
+inline float2 polar_offset(float r, float u_phi) {
+    float phi = 2.0f * PI_F * u_phi;
+    return (float2)(r * cos(phi), r * sin(phi));
+}
+
 /* colour c_i of vertex v between neighbours at p_prev and p_next (has_next = 0 for the light end) */
 inline float3 vertex_colour(const SceneData *s, const PathVertex *v, float3 p_prev, float3 p_next, int has_next) {
     float3 p = v->p.xyz;
@@ -89,6 +101,25 @@ inline float edge_geometry(float3 pa, const PathVertex *b) {
     float3 d = b->p.xyz - pa;
     float d2 = dot(d, d);
     return d2 > 0.0f ? fabs(dot(b->ng.xyz, d)) * rsqrt(d2) / d2 : 0.0f;
+}
+
+/* y[0] = x's camera vertex with the first segment leaving the eye in unit direction d (the camera vertex's
+ * ns, integrators/path_ends.h) */
+inline void retrace_camera_vertex(__global PathVertex *y, const __global PathVertex *x, float3 d) {
+    PathVertex v0 = x[0];
+    v0.ns = (float4)(d, 0.0f);
+    y[0] = v0;
+}
+
+/* the start of a path re-traced from the eye through raster point (px, py): the eye *o, the ray's unit
+ * direction *d and y[0]; 0 when the point is off the image */
+inline int retrace_camera_ray(const __global Camera *cam, const __global PathVertex *x, float px, float py,
+                              __global PathVertex *y, float3 *o, float3 *d) {
+    if (!(px >= 0.0f && py >= 0.0f && px < (float)cam->width && py < (float)cam->height)) return 0;
+    *o = cam->origin.xyz;
+    *d = normalize(camera_direction(cam, px, py));
+    retrace_camera_vertex(y, x, *d);
+    return 1;
 }
 
 /* the camera's smallest angle per pixel (Mitsuba's radPerPixel) */
