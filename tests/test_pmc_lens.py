@@ -17,7 +17,7 @@ from pyrender_pmc.integrators.pmc import PMCSettings
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
 from pmc_probes import cbox_ds  # noqa: F401 (a fixture: pytest finds it in this module)
-from pmc_probes import LE, camera_rays, caustic_target  # noqa: F401 (tests/test_regeneration.py imports them from here)
+
 from pmc_probes import (CLIGHT, MAXV, ReverseProbe, caustic_exact_samples, exact_samples, final_chi2, find_path,
                         floor_start, mirror_paths, mirror_scene, path_buf, pmc_probe, run_chains, run_proposals,
                         seed_paths)

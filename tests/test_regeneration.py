@@ -13,7 +13,7 @@ from pyrender_pmc.integrators.pmc.pools import (CausticWeighting, VariancePixelP
                                                in_caustic_class, tvi)
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from test_pmc_lens import CLIGHT, LE, camera_rays, caustic_target, mirror_scene
+from pmc_probes import CLIGHT, LE, camera_rays, caustic_target, mirror_scene
 
 
 # ---- tvi and the perceptual-variance pool ------------------------------------------------------------

@@ -33,7 +33,6 @@ import numpy as np
 
 from ....errors import PyrenderPMCError
 from .. import constants
-from .. import constants as K   # the alias in_caustic_class's body uses (issue 17: its body is rewritten apart)
 from .base import Pool, SeedBatch
 
 # path classes that hold caustic-class paths: in pt_classes, an eye seed's path of 𝒞 would be path traced
@@ -46,11 +45,11 @@ def in_caustic_class(sig) -> np.ndarray:
     sig_in_caustic_class / in_caustic_class in kernels/pmc/path_class.h, with the layout's masks and
     shifts (PATH_SIG_*) and CAUSTIC_MIN_VERTICES read from kernels/pmc/constants.h."""
     sig = np.asarray(sig, np.int64)
-    n = sig & K.PATH_SIG_N_MASK
-    v1_spec = (sig & K.PATH_SIG_V1_SPEC) != 0
-    n_spec = (sig >> K.PATH_SIG_NSPEC_SHIFT) & K.PATH_SIG_NSPEC_MASK
-    interior_emitter = (sig & K.PATH_SIG_INTERIOR_EMITTER) != 0
-    return (n >= K.CAUSTIC_MIN_VERTICES) & ~v1_spec & (n_spec >= 1) & ~interior_emitter
+    n = sig & constants.PATH_SIG_N_MASK
+    v1_spec = (sig & constants.PATH_SIG_V1_SPEC) != 0
+    n_spec = (sig >> constants.PATH_SIG_NSPEC_SHIFT) & constants.PATH_SIG_NSPEC_MASK
+    interior_emitter = (sig & constants.PATH_SIG_INTERIOR_EMITTER) != 0
+    return (n >= constants.CAUSTIC_MIN_VERTICES) & ~v1_spec & (n_spec >= 1) & ~interior_emitter
 
 
 def caustic_weights(mode: str, R_G2C: float, n_pixels: int, n_uniform: int, n_L: int):
