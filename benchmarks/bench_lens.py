@@ -3,7 +3,7 @@ new lens perturbation (lens="new", kernels/pmc/perturb_lens_new.h), per perturba
 the mutation rate.
 
     python benchmarks/bench_lens.py [--device D] [--seconds 20] [--scenes cornell-box dragon]
-    python benchmarks/bench_lens.py --quick --scenes cornell-box dragon room   # tiny, 0.3 s: the script works
+    python benchmarks/bench_lens.py --quick --scenes cornell-box dragon room   # tiny, one iteration: the script works
 
 Each (scene, lens) pair renders pmc-er-e for about --seconds with the same seed and settings; the numbers are
 the driver's own statistics (stats["perturbations"], stats["path_classes"]). valid = proposals that gave a
@@ -28,9 +28,12 @@ SCENES = {"cornell-box": (REPO / "scenes/cornell-box/cornell-box.json", (128, 12
 
 
 def run(ds, lens, seconds, radii=None, population=5000):
+    """One render's statistics: about ``seconds`` of pmc-er-e, or with seconds=None a fixed amount of work
+    (one iteration; the quick form, whose output must not depend on the machine's load)."""
     extra = {"radii": tuple(radii)} if radii else {}
+    extra.update({"S": 1} if seconds is None else {})
     p = PMCERE(ds, PMCSettings(population=population, mutations=20, lens=lens, **extra), seed=2)
-    p.run(deadline=time.perf_counter() + seconds)
+    p.run(deadline=None if seconds is None else time.perf_counter() + seconds)
     return p.stats
 
 
@@ -50,16 +53,14 @@ def main(argv=None):
     ap.add_argument("--scenes", nargs="*", default=["cornell-box", "dragon"], choices=list(SCENES))
     ap.add_argument("--new-radii", nargs="*", type=float, default=None,
                     help="radii for lens='new' only (default: the same as Veach's, the settings' default)")
-    ap.add_argument("--quick", action="store_true", help="tiny images, population 500, 0.3 s per lens (the "
-                    "script works; the numbers mean nothing)")
+    ap.add_argument("--quick", action="store_true", help="tiny images, population 500, one iteration per "
+                    "lens (the script works; the numbers mean nothing)")
     a = ap.parse_args(argv)
-    population, warm_seconds = (500, 0.2) if a.quick else (5000, 1.0)
-    if a.quick:
-        a.seconds = 0.3
+    population = 500 if a.quick else 5000
     ctx = pp.get_context(a.device)
     print(f"device: {ctx.info.label}")
     print(f"date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, load {os.getloadavg()[0]:.1f}")
-    print(f"command: python benchmarks/bench_lens.py --seconds {a.seconds:g} --scenes {' '.join(a.scenes)}"
+    print(f"command: python benchmarks/bench_lens.py {'--quick' if a.quick else f'--seconds {a.seconds:g}'} --scenes {' '.join(a.scenes)}"
           + (f" --new-radii {' '.join(f'{r:g}' for r in a.new_radii)}" if a.new_radii else ""))
     for name in a.scenes:
         path, full_res, quick_res = SCENES[name]
@@ -72,13 +73,12 @@ def main(argv=None):
         except pp.SceneError as e:
             print(f"skip {name}: {e}")
             continue
-        PMCERE(ds, PMCSettings(population=500, mutations=4), seed=1).run(
-            deadline=time.perf_counter() + warm_seconds)  # build kernels
+        PMCERE(ds, PMCSettings(population=500, mutations=4, S=1, T=1), seed=1).run()  # build the kernels
         print(f"\n### {name} {res[0]}x{res[1]}\n")
         print("| lens | row | proposals | valid | acc | disp px |")
         print("|---|---|---|---|---|---|")
         for lens in ("veach", "new"):
-            st = run(ds, lens, a.seconds, a.new_radii if lens == "new" else None, population)
+            st = run(ds, lens, None if a.quick else a.seconds, a.new_radii if lens == "new" else None, population)
             for r in rows(st):
                 print(f"| {lens} | {r[0]} | {r[1]} | {r[2]:.1%} | {r[3]:.1%} | {r[4]:.2f} |")
             rate = st["mutations_tried"] / max(st["seconds"]["mutation"], 1e-9)
