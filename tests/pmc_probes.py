@@ -363,3 +363,19 @@ def mirror_paths(sc, cam, u, y, x1, m, mirror_normal=(0, -1, 0)):
     set_vertex(v, 2, m, mirror_normal, VTX_SPECULAR, sc.material_index("mirror"), prim=2)
     set_vertex(v, 3, y, (0, 1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=4, light=0)
     return v
+
+
+def seed_only_iteration_images(d, iterations):
+    """Per outer iteration of driver ``d``, the image its seeds alone estimate — every seed paid f R at its
+    raster point (the flush) plus the pt classes, on the image's scale: the expectation of the chains'
+    deposits (tests/test_regeneration.py's seed measure, tests/test_custom_pool.py). Returns (iterations,
+    H, W, 3) float64."""
+    d.estimate_mean_energy()
+    out, prev = [], 0.0
+    for _ in range(iterations):
+        d.start_iteration()
+        d.flush_unreached()
+        cur = d.image().astype(np.float64) * d.iterations
+        out.append(cur - prev)
+        prev = cur
+    return np.array(out)

@@ -16,6 +16,8 @@ from pyrender_pmc.integrators.pmc import constants
 from pyrender_pmc.integrators.pmc.pools import Pool, pixel_seed_batch, stratified_positions
 from pyrender_pmc.scene.device import DeviceScene
 
+from pmc_probes import seed_only_iteration_images
+
 RES = 32
 N_UNIFORM = 4
 
@@ -66,15 +68,7 @@ def seed_only_images(ds, pool, iterations, seed=3):
     """Per outer iteration, the image the pool's seeds estimate (every seed paid f R at its raster point,
     plus the pt classes): the expectation of the chains' deposits."""
     d = PMCERE(ds, PMCSettings(population=64, n_uniform=N_UNIFORM), seed=seed, pools=[pool])
-    d.estimate_mean_energy()
-    out, prev = [], 0.0
-    for _ in range(iterations):
-        d.start_iteration()
-        d.flush_unreached()
-        cur = d.image().astype(np.float64) * d.iterations
-        out.append(cur - prev)
-        prev = cur
-    return np.array(out), d
+    return seed_only_iteration_images(d, iterations), d
 
 
 def assert_checker_agrees(imgs, ref):

@@ -13,7 +13,7 @@ from pyrender_pmc.integrators.pmc.pools import (CausticWeighting, VariancePixelP
                                                in_caustic_class, tvi)
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from pmc_probes import CLIGHT, LE, camera_rays, caustic_target, mirror_scene
+from pmc_probes import CLIGHT, LE, camera_rays, caustic_target, mirror_scene, seed_only_iteration_images
 
 
 # ---- tvi and the perceptual-variance pool ------------------------------------------------------------
@@ -203,15 +203,7 @@ def seed_measure_images(ds, mode, iterations, seed=3, planted=0.0, monkeypatch=N
         monkeypatch.setattr(CausticWeighting, "PLANTED_WEIGHT_ERROR", planted)
     d = PMCERE(ds, PMCSettings(population=64, regeneration=mode, caustic_weights=weights,
                                **{**SEED_MEASURE[mode], **extra}), seed=seed)
-    d.estimate_mean_energy()
-    out, prev = [], 0.0
-    for _ in range(iterations):
-        d.start_iteration()
-        d.flush_unreached()
-        cur = d.image().astype(np.float64) * d.iterations
-        out.append(cur - prev)
-        prev = cur
-    return np.array(out), d
+    return seed_only_iteration_images(d, iterations), d
 
 
 def _t(samples, ref):
