@@ -89,10 +89,21 @@ def test_variance_pool_default_display_scale_maps_prepass_mean_to_100():
 # ---- the caustics pool -------------------------------------------------------------------------------
 
 def test_caustic_class_signature():
-    sig = lambda n, v1=0, ns=1, em=0: n | (constants.PATH_SIG_V1_SPEC * v1) | (ns << constants.PATH_SIG_NSPEC_SHIFT) | \
-        (constants.PATH_SIG_INTERIOR_EMITTER * em)
-    got = in_caustic_class([sig(4), sig(3), sig(5, v1=1), sig(6, ns=0), sig(6, em=1), sig(7, ns=3), 0])
-    assert got.tolist() == [True, False, False, False, False, True, False]
+    """The kernels' one caustic-class test (path_class.h, through path_signature's verdict bit) on every
+    rule of 𝒞, read back by the host's in_caustic_class; and the fields packed as constants.h says."""
+    from pyrender_pmc.testing.probe import Probe
+    probe = Probe(pp.get_context(), "testing/pmc_probe.cl")
+    # (n vertices, x1 specular, specular vertices, interior emitter)
+    fields = np.array([(4, 0, 1, 0), (3, 0, 1, 0), (5, 1, 1, 0), (6, 0, 0, 0), (6, 0, 1, 1), (7, 0, 3, 0),
+                       (0, 0, 0, 0), (300, 0, 200, 0)], np.int32)
+    sig = probe.run("probe_path_signature", len(fields), len(fields), np.int32, probe.buf(fields))
+    assert in_caustic_class(sig).tolist() == [True, False, False, False, False, True, False, True]
+    assert in_caustic_class(sig & ~constants.PATH_SIG_CAUSTIC_CLASS).tolist() == [False] * len(fields)
+    n, v1, ns, em = fields.T
+    packed = (np.minimum(n, constants.PATH_SIG_N_MASK) | constants.PATH_SIG_V1_SPEC * v1
+              | np.minimum(ns, constants.PATH_SIG_NSPEC_MASK) << constants.PATH_SIG_NSPEC_SHIFT
+              | constants.PATH_SIG_INTERIOR_EMITTER * em)
+    assert (sig & ~constants.PATH_SIG_CAUSTIC_CLASS).tolist() == packed.tolist()
     assert caustic_weights("constant", 0.0, 100, 1, 50)[:2] == (0.0, 1.0)
     w_E, w_L, ne, ls = caustic_weights("constant", 0.1, 100, 2, 20)
     assert ne == pytest.approx(20) and w_E == pytest.approx(0.5) and w_E + w_L == 1 and ls == 1

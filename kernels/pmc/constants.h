@@ -36,6 +36,8 @@
 #define PATH_SIG_NSPEC_SHIFT      9
 #define PATH_SIG_NSPEC_MASK       127     /* bits 9-15, after the shift (counts saturate here) */
 #define PATH_SIG_INTERIOR_EMITTER 65536   /* bit 16                                           */
+#define PATH_SIG_CAUSTIC_CLASS    131072  /* bit 17: the path is in the caustic class (in_caustic_class of
+                                             pmc/path_class.h, set by path_signature; the host reads it) */
 
 /* ---- seed kernel modes ---------------------------------------------------------------------- */
 #define SEED_MODE_ENERGY 0   /* trace, splat the split classes, track, report W and f; no path kept */

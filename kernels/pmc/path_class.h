@@ -23,18 +23,18 @@ inline int in_caustic_class(int n, int v1_spec, int n_spec, int interior_emitter
     return n >= CAUSTIC_MIN_VERTICES && !v1_spec && n_spec >= 1 && !interior_emitter;
 }
 
-/* the signature (PATH_SIG_*) of a path of n vertices: its length and the fields in_caustic_class reads */
+/* the signature (PATH_SIG_*) of a path of n vertices: its length, the fields in_caustic_class reads and
+ * its verdict (PATH_SIG_CAUSTIC_CLASS), so that no other code — the host's included — repeats the test */
 inline int path_signature(int n, int v1_spec, int n_spec, int interior_emitter) {
     return min(n, PATH_SIG_N_MASK) | (v1_spec ? PATH_SIG_V1_SPEC : 0) |
            (min(n_spec, PATH_SIG_NSPEC_MASK) << PATH_SIG_NSPEC_SHIFT) |
-           (interior_emitter ? PATH_SIG_INTERIOR_EMITTER : 0);
+           (interior_emitter ? PATH_SIG_INTERIOR_EMITTER : 0) |
+           (in_caustic_class(n, v1_spec, n_spec, interior_emitter) ? PATH_SIG_CAUSTIC_CLASS : 0);
 }
 
 /* membership in 𝒞 of a path given by its signature */
 inline int sig_in_caustic_class(int sig) {
-    return in_caustic_class(sig & PATH_SIG_N_MASK, (sig & PATH_SIG_V1_SPEC) != 0,
-                            (sig >> PATH_SIG_NSPEC_SHIFT) & PATH_SIG_NSPEC_MASK,
-                            (sig & PATH_SIG_INTERIOR_EMITTER) != 0);
+    return (sig & PATH_SIG_CAUSTIC_CLASS) != 0;
 }
 
 #endif

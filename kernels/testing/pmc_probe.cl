@@ -2,6 +2,7 @@
  * on one stored path x (tests/test_pmc_lens.py, tests/test_pmc_lens_new.py; host side: tests/pmc_probes.py). */
 #include "scene.h"
 #include "pmc/perturbations.h"
+#include "pmc/path_class.h"
 
 /* ---- the shared set-up of the proposal probes ------------------------------------------------------
  * Every proposal probe takes PROPOSAL_PROBE_PARAMS: n proposals (work item i: proposal i) from the stored
@@ -226,4 +227,13 @@ __kernel void probe_lens_new_vertices(SCENE_PARAMS, PROPOSAL_PROBE_PARAMS, int k
     out[3 * i] = (float4)(p.qx - px, p.qy - py, p.ok ? 1.0f : 0.0f, (float)p.ps.index);
     out[3 * i + 1] = p.y[ka].p;
     out[3 * i + 2] = p.y[kb].p;
+}
+
+/* ---- the path signature (pmc/path_class.h) ---------------------------------------------------------
+ * fields[i] = (n vertices, x1 specular, specular vertices, interior emitter) -> path_signature (its
+ * verdict bit PATH_SIG_CAUSTIC_CLASS is what the host's in_caustic_class reads) */
+__kernel void probe_path_signature(const __global int4 *fields, __global int *out) {
+    size_t i = get_global_id(0);
+    int4 f = fields[i];
+    out[i] = path_signature(f.x, f.y, f.z, f.w);
 }

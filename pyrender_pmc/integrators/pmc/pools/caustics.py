@@ -41,15 +41,10 @@ CLASSES_SHARED_WITH_LIGHT_SEEDS = ("diffuse", "caustic")
 
 
 def in_caustic_class(sig) -> np.ndarray:
-    """Membership in 𝒞 from the seed kernel's path signatures: the fields and the test of
-    sig_in_caustic_class / in_caustic_class in kernels/pmc/path_class.h, with the layout's masks and
-    shifts (PATH_SIG_*) and CAUSTIC_MIN_VERTICES read from kernels/pmc/constants.h."""
-    sig = np.asarray(sig, np.int64)
-    n = sig & constants.PATH_SIG_N_MASK
-    v1_spec = (sig & constants.PATH_SIG_V1_SPEC) != 0
-    n_spec = (sig >> constants.PATH_SIG_NSPEC_SHIFT) & constants.PATH_SIG_NSPEC_MASK
-    interior_emitter = (sig & constants.PATH_SIG_INTERIOR_EMITTER) != 0
-    return (n >= constants.CAUSTIC_MIN_VERTICES) & ~v1_spec & (n_spec >= 1) & ~interior_emitter
+    """Membership in 𝒞 of the seed kernel's kept paths, from their signatures (PATH_SIG_*): the verdict
+    bit PATH_SIG_CAUSTIC_CLASS that the kernels' one test (in_caustic_class of kernels/pmc/path_class.h)
+    wrote into each signature."""
+    return (np.asarray(sig, np.int64) & constants.PATH_SIG_CAUSTIC_CLASS) != 0
 
 
 def caustic_weights(mode: str, R_G2C: float, n_pixels: int, n_uniform: int, n_L: int):
