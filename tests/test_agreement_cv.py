@@ -147,10 +147,9 @@ def pool_options(scene_name, pool):
 SEED_KEYS = ("caustic_weights", "variance_cap", "pt_classes", "display_scale")
 
 
-@lru_cache(maxsize=None)
 def seed_only(scene_name, pool, J, seed_opts=()):
-    """J seed-only runs of a pool with the seed options ``seed_opts`` (shared by the configurations that
-    differ only in what the chains do)."""
+    """J seed-only runs of a pool with the seed options ``seed_opts``: the same runs for every configuration
+    that differs only in what the chains do (each run computed once per session: agreement.cached)."""
     ds = scene(scene_name)[0]
     opts, q = pool_options(scene_name, pool)
     return A.cv_runs(ds, {**RUN, **opts, **dict(seed_opts)}, [], range(900, 900 + J), q).seed_only
@@ -163,7 +162,6 @@ def seed_only(scene_name, pool, J, seed_opts=()):
 CROP_SEEDS = {"box": (4096, 20), "dragon": (1024, 40)}
 
 
-@lru_cache(maxsize=None)
 def seed_only_crop(scene_name, pool, J2, seed_opts=()):
     ds, _, _, crop = scene(scene_name)
     n, _ = CROP_SEEDS[scene_name]

@@ -192,24 +192,61 @@ def cv_power(runs: CVRuns, ref, ref_var, factor, crop=None, block=4):
     return abs(s["t_crop"]) > stats.t.isf(CV_T_ALPHA, s["dof_crop"])
 
 
+# Every run is computed once per session: configurations that share runs (the seed-only runs of a pool do
+# not depend on what the chains do; a count that is a prefix of another's) get the very arrays a fresh run
+# gives. A run is fixed by its scene, its validated settings, its seed, its kernel defines, the planted
+# weight error (PMCERE.PLANTED_WEIGHT_ERROR, set by tests) and the extra build options; all of them key it.
+_RUNS: dict = {}
+
+
+def cached(kind, dscene, settings, seed, defines, compute):
+    """``compute()`` for a run of ``kind`` not seen before in this process, else the stored result."""
+    import os
+    from ..integrators.pmc import PMCERE
+    from ..program import ENV_BUILD_OPTIONS
+    key = (kind, id(dscene), repr(settings), int(seed), tuple(sorted((defines or {}).items())),
+           PMCERE.PLANTED_WEIGHT_ERROR, os.environ.get(ENV_BUILD_OPTIONS))
+    if key not in _RUNS:
+        _RUNS[key] = (dscene, compute())   # the scene is held so that its id is not reused
+    return _RUNS[key][1]
+
+
+def pmc_run(dscene, options: dict, seed, defines=None):
+    """(image, seed_image) of one PMC-ER-E run of ``options`` (PMCSettings.from_options)."""
+    from ..integrators.pmc import PMCERE, PMCSettings
+    st = PMCSettings.from_options(dict(options))
+
+    def compute():
+        p = PMCERE(dscene, st, seed=int(seed), defines=defines)
+        p.run()
+        return p.image(), p.seed_image()
+    return cached("chains", dscene, st, seed, defines, compute)
+
+
+def seed_only_run(dscene, options: dict, seed, defines=None):
+    """The image of one seed-only run (PMCERE.run_seeds_only) of ``options``."""
+    from ..integrators.pmc import PMCERE, PMCSettings
+    st = PMCSettings.from_options(dict(options))
+
+    def compute():
+        p = PMCERE(dscene, st, seed=int(seed), defines=defines)
+        p.run_seeds_only()
+        return p.image()
+    return cached("seeds", dscene, st, seed, defines, compute)
+
+
 def cv_runs(dscene, options: dict, mcmc_seeds, seed_only_seeds, seed_only_options=None, defines=None) -> CVRuns:
     """Render K = len(mcmc_seeds) PMC-ER-E runs of ``options`` (PMCSettings.from_options) and
     J = len(seed_only_seeds) seed-only runs of the same pools (``seed_only_options`` overrides, e.g. more
     positions per pixel: the pools' expectation does not depend on them). ``defines``: kernel -D flags of both
-    (the tests' planted defects)."""
-    from ..integrators.pmc import PMCERE, PMCSettings
-    imgs, seeds, q = [], [], []
-    for s in mcmc_seeds:
-        p = PMCERE(dscene, PMCSettings.from_options(dict(options)), seed=int(s), defines=defines)
-        p.run()
-        imgs.append(p.image())
-        seeds.append(p.seed_image())
+    (the tests' planted defects). Each run is computed once per process (``cached``)."""
+    shape = (0, dscene.height, dscene.width, 3)
+    runs = [pmc_run(dscene, options, s, defines) for s in mcmc_seeds]
     so = {**options, **(seed_only_options or {})}
-    for s in seed_only_seeds:
-        p = PMCERE(dscene, PMCSettings.from_options(dict(so)), seed=int(s), defines=defines)
-        p.run_seeds_only()
-        q.append(p.image())
-    return CVRuns(np.array(imgs), np.array(seeds), np.array(q))
+    q = [seed_only_run(dscene, so, s, defines) for s in seed_only_seeds]
+    imgs = np.array([r[0] for r in runs]) if runs else np.zeros(shape, np.float32)
+    seeds = np.array([r[1] for r in runs]) if runs else np.zeros(shape, np.float32)
+    return CVRuns(imgs, seeds, np.array(q) if q else np.zeros(shape, np.float32))
 
 
 def redistribution_statistic(runs: CVRuns, ref, crop=None, shift=0.0):
@@ -249,27 +286,33 @@ def pixel_pool_seed_only_crop(dscene, options: dict, crop, seeds) -> np.ndarray:
     of R over a pixel's positions is n_uniform for every plan (so for the plan of any iteration), so this has
     the crop's expectation of the pool's seed image — at a fraction of the cost (the crop's eye-found
     caustics need millions of paths). ``options`` may scale the pool (n_uniform, n_variance) up: its
-    expectation does not depend on the pool's size."""
-    from ..integrators.pmc import PMCERE, PMCSettings
+    expectation does not depend on the pool's size. Each seed's value is computed once per process
+    (``cached``)."""
+    from ..integrators.pmc import PMCSettings
+    st = PMCSettings.from_options(dict(options))
+    return np.array([cached(("crop", tuple(crop)), dscene, st, s, None,
+                            lambda s=s: _pixel_pool_crop_mean(dscene, st, crop, s)) for s in seeds])
+
+
+def _pixel_pool_crop_mean(dscene, settings, crop, seed) -> float:
+    """One seed of pixel_pool_seed_only_crop: the crop's mean luminance."""
+    from ..integrators.pmc import PMCERE
     from ..integrators.pmc import constants as K
     from ..integrators.pmc.pools.base import pixel_seed_batch
     from ..integrators.pmc.pools.stratified import stratified_positions
     y0, y1, x0, x1 = crop
-    out = []
-    for s in seeds:
-        p = PMCERE(dscene, PMCSettings.from_options(dict(options)), seed=int(s))
-        if len(p.pools) != 1 or p.pools[0].pool_id != K.POOL_PIXEL or not hasattr(p.pools[0], "plan"):
-            raise ValueError(f"pixel_pool_seed_only_crop: one pixel pool only, not {[q.name for q in p.pools]}")
-        pool = p.pools[0]
-        p.estimate_mean_energy()
-        counts, Rpix = pool.plan(p.rng, p.population.tracking(), (p.height, p.width))
-        inside = np.zeros((p.height, p.width), bool)
-        inside[y0:y1, x0:x1] = True
-        counts = np.where(inside, counts, 0)
-        pos = stratified_positions(p.rng, p.width, p.height, counts.ravel())
-        R = np.asarray(Rpix, np.float64)[np.floor(pos[:, 1]).astype(np.int64), np.floor(pos[:, 0]).astype(np.int64)]
-        b = pixel_seed_batch(p, K.POOL_PIXEL, pos, R.astype(np.float32))
-        img = np.zeros((p.height, p.width, 3))
-        p._splat(img, b.positions, b.paid_energy())
-        out.append(lum(img[y0:y1, x0:x1] / pool.n_uniform).mean())
-    return np.array(out)
+    p = PMCERE(dscene, settings, seed=int(seed))
+    if len(p.pools) != 1 or p.pools[0].pool_id != K.POOL_PIXEL or not hasattr(p.pools[0], "plan"):
+        raise ValueError(f"pixel_pool_seed_only_crop: one pixel pool only, not {[q.name for q in p.pools]}")
+    pool = p.pools[0]
+    p.estimate_mean_energy()
+    counts, Rpix = pool.plan(p.rng, p.population.tracking(), (p.height, p.width))
+    inside = np.zeros((p.height, p.width), bool)
+    inside[y0:y1, x0:x1] = True
+    counts = np.where(inside, counts, 0)
+    pos = stratified_positions(p.rng, p.width, p.height, counts.ravel())
+    R = np.asarray(Rpix, np.float64)[np.floor(pos[:, 1]).astype(np.int64), np.floor(pos[:, 0]).astype(np.int64)]
+    b = pixel_seed_batch(p, K.POOL_PIXEL, pos, R.astype(np.float32))
+    img = np.zeros((p.height, p.width, 3))
+    p._splat(img, b.positions, b.paid_energy())
+    return float(lum(img[y0:y1, x0:x1] / pool.n_uniform).mean())
