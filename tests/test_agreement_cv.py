@@ -82,7 +82,14 @@ ISSUE_CROP = 0.04   # the caustic error the issues ask every configuration's tes
 # mode and lens choice 3-5 % at K = 40 — so K is set for 4 % where the issues ask it; dragon
 # variance+caustics 4 % and 2 % global at K = 20, J = 40 (also with lens=new: 3 %), caustics 3 %; the
 # dragon's stratified pool (E's eye-found caustic, lens=new) 8 % in the crop and 5 % globally at this
-# budget, its variance pool alone 40 % (one heavy caustic seed per few runs: slow only)
+# budget, its variance pool alone 40 % (one heavy caustic seed per few runs: slow only).
+# The counts spend CPU where the stated errors need it (2026-12-19, per-run spreads of the whole image and
+# the crop measured on these runs; margin = stated error / projected standard error - t threshold, which
+# the |t| of an exact configuration must stay under): box/caustics J = 20 seed-only runs, not 40 (their
+# crop spread is 1.4 % per run against D's 4 %: crop margin 2.1, global 4.6 where 40 gave 2.5 and 8.5;
+# 16 s of CPU less), box/variance J2 = 10 crop runs (CROP_J2; crop margin 2.0 for 2.5; 13 s less), box
+# variance+caustics K = 34, J = 26 (shared by both lens choices; crop margins 2.45 and 1.65 for 2.48 and
+# 1.61 at K = 32, J = 40; 10 s less)
 CONFIGS = {
     "box/E": ("box", "stratified", {}, 24, 12, 0.08),
     "box/E/lens-only": ("box", "stratified", dict(perturbations=("lens",)), 6, 12, None),
@@ -90,9 +97,9 @@ CONFIGS = {
     "box/E/n_uniform-2": ("box", "stratified", dict(n_uniform=2, S=6), 6, 12, None),
     "box/lens-new": ("box", "stratified", dict(lens="new"), 80, 12, ISSUE_CROP),
     "box/variance": ("box", "variance", {}, 80, 12, ISSUE_CROP),
-    "box/caustics": ("box", "caustics", {}, 48, 40, ISSUE_CROP),
-    "box/variance+caustics": ("box", "variance+caustics", {}, 32, 40, ISSUE_CROP),
-    "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 32, 40, ISSUE_CROP),
+    "box/caustics": ("box", "caustics", {}, 48, 20, ISSUE_CROP),
+    "box/variance+caustics": ("box", "variance+caustics", {}, 34, 26, ISSUE_CROP),
+    "box/variance+caustics/lens-new": ("box", "variance+caustics", dict(lens="new"), 34, 26, ISSUE_CROP),
     "dragon/lens-new": ("dragon", "stratified", dict(lens="new"), 12, 24, 0.10, 0.06),
     "dragon/caustics": ("dragon", "caustics", {}, 16, 40, ISSUE_CROP, 0.02),
     "dragon/variance+caustics": ("dragon", "variance+caustics", {}, 24, 48, ISSUE_CROP, 0.02),
@@ -112,7 +119,7 @@ SLOW_CONFIGS = {
     # (measured 2026-12-17, ~6 min: 4 % would need ~80 chain runs)
     "dragon/lens-new/long": ("dragon", "stratified", dict(lens="new"), 40, 256, 0.05, 0.02),
 }
-CROP_J2 = {"dragon/lens-new/long": 400}   # crop seed-only runs, where more than CROP_SEEDS
+CROP_J2 = {"dragon/lens-new/long": 400, "box/variance": 10}   # crop seed-only runs, where not CROP_SEEDS
 for _mode in ("variance", "caustics", "variance+caustics"):
     for _w in ("constant", "balance", "paper"):
         for _r in ("quantum", "count"):
@@ -232,6 +239,7 @@ def assert_agrees(name, runs):
         assert not A.redistribution_agrees(runs, ref, None, shift)[0], (shift, s2)
 
 
+@pytest.mark.statistical
 @pytest.mark.parametrize("name", list(CONFIGS))
 def test_agrees_with_path_traced_reference(name):
     """Every lens choice, regeneration mode and a few options of E (the variants of the restructure
@@ -247,6 +255,7 @@ def test_agrees_with_path_traced_reference_slow(name):
     assert_agrees(name, config_runs(name))
 
 
+@pytest.mark.statistical
 @pytest.mark.parametrize("name,define", [("box/lens-new", "PMC_TEST_QUANTUM_SCALE"),
                                          ("dragon/lens-new", "PMC_TEST_QUANTUM_SCALE")])
 def test_planted_global_error_fails(name, define):
@@ -262,6 +271,7 @@ def test_planted_global_error_fails(name, define):
         assert not ok
 
 
+@pytest.mark.statistical
 def test_planted_caustic_error_fails_in_the_crop():
     """Every deposit of a caustic-class chain 6 % too large (-D PMC_TEST_CAUSTIC_QUANTUM_SCALE), the
     rest exact: the box's caustic crop moves by about 3.3 % (measured: crop t 6.9 against 1.6 unplanted at

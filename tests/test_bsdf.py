@@ -139,6 +139,7 @@ def check_consistency(s, non_delta=True):
 
 @pytest.mark.parametrize("alpha", CONDUCTOR_ALPHAS)
 @pytest.mark.parametrize("theta", CONDUCTOR_THETAS)
+@pytest.mark.statistical
 def test_conductor_sampling_chi2(probe, alpha, theta):
     mat = f"gold_{alpha}"
     wo = dir_at(theta, 1.0)
@@ -158,6 +159,7 @@ def test_conductor_sampling_chi2(probe, alpha, theta):
 
 
 @pytest.mark.parametrize("case", ["flat", "tilted_ns"])
+@pytest.mark.statistical
 def test_diffuse_sampling_chi2(probe, case):
     ns = Z if case == "flat" else tilted(30.0)
     wo = dir_at(50.0, 2.0)
@@ -174,6 +176,7 @@ def test_diffuse_sampling_chi2(probe, case):
     assert r.passed, r.message
 
 
+@pytest.mark.statistical
 def test_conductor_tilted_shading_normal_chi2(probe):
     ns = tilted(25.0, 2.5)
     wo = dir_at(40.0, 0.7)
@@ -398,6 +401,7 @@ def furnace_reference(probe, mat, wo):
 
 @pytest.mark.parametrize("mat", FURNACE_MATS)
 @pytest.mark.parametrize("theta", FURNACE_THETAS)
+@pytest.mark.statistical
 def test_white_furnace(probe, mat, theta):
     """E[weight] = integral of f |cos| dwi (failed samples count 0): <= 1 for every material, the albedo
     for diffuse / mirror, and the quadrature value for the GGX conductor (eta = 0 gives F = 1: the

@@ -62,6 +62,7 @@ def cbox_runs(cbox_path):
     return r, spp, ref, ref_var, meta
 
 
+@pytest.mark.statistical
 def test_cornell_box_matches_stored_reference(cbox_runs):
     r, spp, ref, ref_var, meta = cbox_runs
     z, chi2, p = block_statistic(r.image, spp, ref, ref_var, meta["spp"])
@@ -69,6 +70,7 @@ def test_cornell_box_matches_stored_reference(cbox_runs):
     assert p > ALPHA, f"chi2 = {chi2:.1f} over {z.size} block-channels (p = {p:.2e}); worst block {worst} z = {z[worst]:.2f}"
 
 
+@pytest.mark.statistical
 def test_caustic_region_matches(cbox_runs):
     """The caustic under the glass sphere (floor, rows 236-250, columns 164-196 at 256x256), separately."""
     r, spp, ref, ref_var, meta = cbox_runs
@@ -81,6 +83,7 @@ def test_caustic_region_matches(cbox_runs):
         assert abs(zc) < 4.0, f"caustic channel {c}: z = {zc:.2f}"
 
 
+@pytest.mark.statistical
 def test_statistic_has_power(cbox_runs):
     """The same statistic rejects a 2 % brighter image and a mirrored one: the test can fail."""
     r, spp, ref, ref_var, meta = cbox_runs

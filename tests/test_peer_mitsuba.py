@@ -41,7 +41,7 @@ import pytest
 mi = pytest.importorskip("mitsuba")
 scipy_stats = pytest.importorskip("scipy.stats")
 
-pytestmark = pytest.mark.peer
+pytestmark = [pytest.mark.peer, pytest.mark.statistical]
 
 RES = 64
 BLOCK = 8

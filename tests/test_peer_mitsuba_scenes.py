@@ -48,7 +48,7 @@ scipy_stats = pytest.importorskip("scipy.stats")
 from test_peer_mitsuba import (ALPHA, block_means, hotelling_q, peer_budget, region_test,  # noqa: E402
                                smallest_detected, welch_z)
 
-pytestmark = pytest.mark.peer
+pytestmark = [pytest.mark.peer, pytest.mark.statistical]
 
 REPO = Path(__file__).resolve().parents[1]
 PBRT_SPECULAR = REPO.parent / "shared/scenes/pbrt/cornell-box/cornell-box-specular.pbrt"

@@ -110,6 +110,7 @@ def test_one_step_deposits_the_quantum_for_every_path_form(cbox_paths):
 
 
 @pytest.mark.parametrize("define,forms", [("PMC_TEST_QUANTUM_SCALE", None), ("PMC_TEST_CAUSTIC_QUANTUM_SCALE", {"caustic"})])
+@pytest.mark.statistical
 def test_one_step_check_sees_a_planted_2_percent_quantum_error(cbox_paths, define, forms):
     ds, v, h = cbox_paths
     out = _one_step(ds, v, h, defines={define: "1.02f"})
@@ -187,6 +188,7 @@ def test_model_exact_end_has_no_bias():
         assert abs(m - 1) < 0.005 and abs(m - 1) < 4 * se, (name, m, se)
 
 
+@pytest.mark.statistical
 def test_model_old_truncation_fails():
     """The same model with the old sequential chains + truncation at the current path shows the bias
     (+2-3 % on the bump at T = 1: z > 4 with 400 runs)."""
@@ -320,6 +322,7 @@ def _ring_t(D, u2, res, w=3):
     return (g.mean() - e) / math.sqrt(g.var(ddof=1) / len(g) + e * (1 - e) / len(u2))
 
 
+@pytest.mark.statistical
 def test_chain_deposits_equal_the_target(ctx):
     """30k chains from exact samples of C (floor lit by a small light), e_d > 0, in 10 independent groups:
     the deposited image equals C's distribution over 8x8 blocks (per-block t over the groups, one χ²) and in the 3-px ring along
@@ -381,6 +384,7 @@ def _seed_cells(ctx, defines=None, n=200_000, res=16):
     return (lhs - rhs) / np.sqrt(var_l + var_r), z_total, lhs.sum() / rhs.sum()
 
 
+@pytest.mark.statistical
 def test_seed_energies_are_weighted_samples_of_the_target(ctx):
     """Seeds of the floor + small light scene (paths E D L, NEE and BSDF candidates, MIS, the reservoir):
     per cell (image block x light point near/far) the mean W over seeds equals the analytic ∫∫ C (|z| < 4.5

@@ -93,6 +93,7 @@ ALPHA = np.array([0.5, 0.3, 0.2])
 
 
 @pytest.mark.parametrize("signature", ["DL", "SSDL"])
+@pytest.mark.statistical
 def test_lens_proposals_match_reported_density(ctx, cbox_ds, cbox_seeds, signature):
     path, px, py = find_path(*cbox_seeds, signature)
     n = 1_000_000
@@ -299,6 +300,7 @@ def _final_chi2(u, final, u2, res):
     return chi2, stats.chi2.sf(chi2, m.sum() - 1), int(m.sum())
 
 
+@pytest.mark.statistical
 def test_lens_chains_keep_the_target_distribution(ctx):
     u, final, u2, acc, res = run_invariance_chains(ctx)
     assert 0.2 < acc < 0.99  # the chains really moved
@@ -307,6 +309,7 @@ def test_lens_chains_keep_the_target_distribution(ctx):
     assert p > 1e-3, f"after 100 mutations: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
 
 
+@pytest.mark.statistical
 def test_invariance_check_detects_a_wrong_target(ctx):
     """The same check on a kernel whose target drops the connection edge's geometry term fails."""
     u, final, u2, acc, res = run_invariance_chains(ctx, defines={"PMC_TEST_DROP_EDGE_GEOMETRY": 1})
@@ -410,6 +413,7 @@ def run_caustic_chains(ctx, defines=None, P=100_000):
     return u, final, u2, acc, res, p.stats
 
 
+@pytest.mark.statistical
 def test_caustic_chains_keep_the_target_distribution(ctx):
     u, final, u2, acc, res, st = run_caustic_chains(ctx)
     assert st["caustic_tried"] == st["mutations_tried"]  # every path had the caustic form E D S L
@@ -419,6 +423,7 @@ def test_caustic_chains_keep_the_target_distribution(ctx):
     assert p > 1e-3, f"after 100 caustic mutations: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
 
 
+@pytest.mark.statistical
 def test_caustic_invariance_check_detects_a_wrong_jacobian(ctx):
     u, final, u2, acc, res, st = run_caustic_chains(ctx, defines={"PMC_TEST_DROP_CAUSTIC_JACOBIAN": 1})
     chi2, p, cells = _final_chi2(u, final, u2, res)
@@ -427,6 +432,7 @@ def test_caustic_invariance_check_detects_a_wrong_jacobian(ctx):
 
 # ---- the caustics perturbation: (a) proposals vs the reported density, (b) reverse moves --------------
 
+@pytest.mark.statistical
 def test_caustic_proposals_match_reported_density(ctx, cbox_ds, cbox_seeds):
     """Angles of 10^6 proposals from a fixed E D S S L path (floor <- sphere <- light) against the
     density the code reports (caustic_density: the mixture over the path's scaled angle ranges)."""

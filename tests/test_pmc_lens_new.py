@@ -74,6 +74,7 @@ def cbox_seeds(cbox_ds):
 
 # ---- (a) density --------------------------------------------------------------------------------------
 
+@pytest.mark.statistical
 def test_lens_new_first_vertex_density(ctx, cbox_ds, cbox_seeds):
     (path, px, py), = find_paths(*cbox_seeds, "DSSL", margin=9)
     n, chunk = 1_000_000, 1 << 16
@@ -264,6 +265,7 @@ DEFECT = {"floor": "PMC_TEST_DROP_LINK_DISTANCE", "tilted_mirror": "PMC_TEST_DRO
 
 
 @pytest.mark.parametrize("scene", ["floor", "tilted_mirror", "slab"])
+@pytest.mark.statistical
 def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
     u, final, u2, st, res = SCENES[scene](ctx)
     assert st["lens_new_tried"] == st["mutations_tried"]  # every path was moved by the new perturbation
@@ -278,6 +280,7 @@ def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
 # the tilted mirror's missing Jacobian moves the final histogram by only a few % in 100 mutations (p ~ 0.1):
 # it is caught by the direct ratio check below instead
 @pytest.mark.parametrize("scene", ["floor", "slab"])
+@pytest.mark.statistical
 def test_lens_new_invariance_check_detects_a_wrong_link_geometry(ctx, scene):
     u, final, u2, st, res = SCENES[scene](ctx, defines={DEFECT[scene]: 1})
     chi2, p, cells = _final_chi2(u, final, u2, res)
@@ -344,6 +347,7 @@ def lens_new_ratios_vs_fd(ctx, defines=None, n=4096):
     return np.concatenate(kern), np.concatenate(ref)
 
 
+@pytest.mark.statistical
 def test_lens_new_ratio_matches_target_with_fd_jacobian(ctx):
     kern, ref = lens_new_ratios_vs_fd(ctx)
     assert np.all(ref > 0)
@@ -351,6 +355,7 @@ def test_lens_new_ratio_matches_target_with_fd_jacobian(ctx):
     assert np.std(np.log(ref)) > 0.01  # the ratios vary: the check has teeth
 
 
+@pytest.mark.statistical
 def test_lens_new_ratio_check_detects_a_missing_jacobian(ctx):
     kern, ref = lens_new_ratios_vs_fd(ctx, defines={"PMC_TEST_DROP_LENS_NEW_JACOBIAN": 1})
     assert np.max(np.abs(kern / ref - 1)) > 1e-2
@@ -466,6 +471,7 @@ def _mixture_disk(rng, n, radii, alpha):
     return np.stack([r * np.cos(phi), r * np.sin(phi)], -1)
 
 
+@pytest.mark.statistical
 def test_lens_new_rebounced_vertex_density(ctx, cbox_path, cbox_ds, cbox_seeds):
     """>= 10^6 proposals from one caustic E D S S L (floor, sphere entry held, sphere exit and light point new):
     the new light point's histogram (2-D, on the light) against the uniform disk density pushed through the

@@ -240,6 +240,7 @@ def _assert_seed_measure_agrees(imgs, ref):
 
 @pytest.mark.parametrize("mode", list(SEED_MEASURE) + ["caustics/paper", "caustics/balance",
                                                         "variance+caustics/balance"])
+@pytest.mark.statistical
 def test_seed_measure_of_each_mode_equals_the_image(cbox_ref, cbox_ds32, mode):
     """With fixed pools and seeds, the expected deposited energy per pixel (= the seeds' weighted energy,
     which the chains conserve) equals the stratified case's, i.e. the image."""
@@ -267,6 +268,7 @@ def test_seed_measure_with_a_variance_cap_equals_the_image(cbox_ref, cbox_ds32):
 
 
 @pytest.mark.parametrize("weights", ["constant", "balance"])
+@pytest.mark.statistical
 def test_planted_weight_error_fails(cbox_ref, cbox_ds32, monkeypatch, weights):
     imgs, d = seed_measure_images(cbox_ds32, "caustics", 40, planted=0.05, monkeypatch=monkeypatch,
                                   weights=weights)

@@ -207,7 +207,11 @@ def cached(kind, dscene, settings, seed, defines, compute):
     key = (kind, id(dscene), repr(settings), int(seed), tuple(sorted((defines or {}).items())),
            PMCERE.PLANTED_WEIGHT_ERROR, os.environ.get(ENV_BUILD_OPTIONS))
     if key not in _RUNS:
-        _RUNS[key] = (dscene, compute())   # the scene is held so that its id is not reused
+        value = compute()
+        for a in (value if isinstance(value, tuple) else (value,)):
+            if isinstance(a, np.ndarray):
+                a.setflags(write=False)    # shared by every caller: nobody may change it
+        _RUNS[key] = (dscene, value)       # the scene is held so that its id is not reused
     return _RUNS[key][1]
 
 
