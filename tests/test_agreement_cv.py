@@ -303,3 +303,22 @@ def test_seed_image_is_what_a_seed_only_run_renders(pool):
     q.run()
     assert q.stats["seeds_flushed"] == 0 and q.stats["chains"] > 0
     assert not np.allclose(q.image(), q.seed_image(), rtol=1e-2, atol=1e-3)   # the chains moved energy
+
+
+def test_a_shared_run_is_the_run_it_stands_for(monkeypatch):
+    """agreement.cached: a run asked for again is the stored one, and it is what a fresh PMCERE of the same
+    scene, settings and seed renders (up to the order of the film's float additions); another seed, a
+    kernel define or a planted weight error is another run."""
+    from pyrender_pmc.integrators.pmc import PMCERE, PMCSettings
+    ds = scene("box")[0]
+    opts = {**RUN, **pool_options("box", "caustics")[0], "S": 1}
+    img, seed_img = A.pmc_run(ds, opts, 3)
+    assert A.pmc_run(ds, dict(opts), 3)[0] is img and not img.flags.writeable
+    p = PMCERE(ds, PMCSettings.from_options(opts), seed=3)
+    p.run()
+    np.testing.assert_allclose(img, p.image(), rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(seed_img, p.seed_image())
+    assert A.seed_only_run(ds, opts, 3) is not A.seed_only_run(ds, opts, 4)
+    assert A.pmc_run(ds, opts, 3, defines={"PMC_TEST_QUANTUM_SCALE": "1.02f"})[0] is not img
+    monkeypatch.setattr(PMCERE, "PLANTED_WEIGHT_ERROR", 0.01)
+    assert A.pmc_run(ds, opts, 3)[0] is not img
