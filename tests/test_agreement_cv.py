@@ -320,5 +320,6 @@ def test_a_shared_run_is_the_run_it_stands_for(monkeypatch):
     np.testing.assert_array_equal(seed_img, p.seed_image())
     assert A.seed_only_run(ds, opts, 3) is not A.seed_only_run(ds, opts, 4)
     assert A.pmc_run(ds, opts, 3, defines={"PMC_TEST_QUANTUM_SCALE": "1.02f"})[0] is not img
-    monkeypatch.setattr(PMCERE, "PLANTED_WEIGHT_ERROR", 0.01)
+    from pyrender_pmc.integrators.pmc.pools.caustics import CausticWeighting
+    monkeypatch.setattr(CausticWeighting, "PLANTED_WEIGHT_ERROR", 0.01)
     assert A.pmc_run(ds, opts, 3)[0] is not img

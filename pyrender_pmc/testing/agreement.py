@@ -195,17 +195,17 @@ def cv_power(runs: CVRuns, ref, ref_var, factor, crop=None, block=4):
 # Every run is computed once per session: configurations that share runs (the seed-only runs of a pool do
 # not depend on what the chains do; a count that is a prefix of another's) get the very arrays a fresh run
 # gives. A run is fixed by its scene, its validated settings, its seed, its kernel defines, the planted
-# weight error (PMCERE.PLANTED_WEIGHT_ERROR, set by tests) and the extra build options; all of them key it.
+# weight error (CausticWeighting.PLANTED_WEIGHT_ERROR, set by tests) and the extra build options; all of them key it.
 _RUNS: dict = {}
 
 
 def cached(kind, dscene, settings, seed, defines, compute):
     """``compute()`` for a run of ``kind`` not seen before in this process, else the stored result."""
     import os
-    from ..integrators.pmc import PMCERE
+    from ..integrators.pmc.pools.caustics import CausticWeighting
     from ..program import ENV_BUILD_OPTIONS
     key = (kind, id(dscene), repr(settings), int(seed), tuple(sorted((defines or {}).items())),
-           PMCERE.PLANTED_WEIGHT_ERROR, os.environ.get(ENV_BUILD_OPTIONS))
+           CausticWeighting.PLANTED_WEIGHT_ERROR, os.environ.get(ENV_BUILD_OPTIONS))
     if key not in _RUNS:
         value = compute()
         for a in (value if isinstance(value, tuple) else (value,)):
@@ -304,6 +304,7 @@ def _pixel_pool_crop_mean(dscene, settings, crop, seed) -> float:
     from ..integrators.pmc import constants as K
     from ..integrators.pmc.pools.base import pixel_seed_batch
     from ..integrators.pmc.pools.stratified import stratified_positions
+    from ..integrators.pmc.seed_table import splat
     y0, y1, x0, x1 = crop
     p = PMCERE(dscene, settings, seed=int(seed))
     if len(p.pools) != 1 or p.pools[0].pool_id != K.POOL_PIXEL or not hasattr(p.pools[0], "plan"):
@@ -316,7 +317,7 @@ def _pixel_pool_crop_mean(dscene, settings, crop, seed) -> float:
     counts = np.where(inside, counts, 0)
     pos = stratified_positions(p.rng, p.width, p.height, counts.ravel())
     R = np.asarray(Rpix, np.float64)[np.floor(pos[:, 1]).astype(np.int64), np.floor(pos[:, 0]).astype(np.int64)]
-    b = pixel_seed_batch(p, K.POOL_PIXEL, pos, R.astype(np.float32))
+    b = pixel_seed_batch(p.draw_context(), K.POOL_PIXEL, pos, R.astype(np.float32))
     img = np.zeros((p.height, p.width, 3))
-    p._splat(img, b.positions, b.paid_energy())
+    splat(img, b.positions, b.paid_energy())
     return float(lum(img[y0:y1, x0:x1] / pool.n_uniform).mean())

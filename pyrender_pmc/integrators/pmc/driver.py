@@ -174,10 +174,6 @@ class PMCERE:
         self.seed_table.pay(self.flush_image, rest)
         self.statistics.seeds_flushed(self.seed_table, rest)
 
-    def _splat(self, img, positions, values):
-        """seed_table.splat (pyrender_pmc/testing/agreement.py calls it on the driver)."""
-        splat(img, positions, values)
-
     # -- inner step ---------------------------------------------------------------------------------
     def regenerate(self, new_seeds: bool = True):
         """Start chains in free slots: pending chains of started seeds first, then the next seeds."""

@@ -185,8 +185,6 @@ class Pool:
 def pixel_seed_batch(ctx: DrawContext, pool_id: int, positions: np.ndarray, R: np.ndarray, info=None) -> SeedBatch:
     """Trace eye seeds through raster positions (SEED_MODE_ENERGY) and wrap them as a SeedBatch whose
     recorder re-traces them (SEED_MODE_RECORD with the same path ids)."""
-    if not isinstance(ctx, DrawContext):   # a PMCERE (pyrender_pmc/testing/agreement.py): its draw context
-        ctx = ctx.draw_context()
     tracer = ctx.tracer
     ids = ctx.new_path_ids(positions.shape[0])
     eye = tracer.trace_eye(positions, ids, R, pool_id)
