@@ -70,3 +70,16 @@ def pytest_report_header(config):
         return [f"pyrender_pmc devices: {[d.label for d in devices()]}", f"default: {select_device().label}"]
     except Exception as e:
         return [f"pyrender_pmc: no OpenCL ({e})"]
+
+
+def pytest_collection_modifyitems(config, items):
+    """How pytest-xdist spreads the default run over its workers (setup.cfg: ``-n 2 --dist loadgroup``): a
+    module's tests stay on one worker, so its module- and session-scoped fixtures (the peer renders, the
+    probe seeds, the agreement runs' cache of pyrender_pmc.testing.agreement) are computed once — except
+    tests/test_agreement_cv.py, whose box and dragon runs share nothing and form two groups (the largest
+    two: they start first, one per worker). Without xdist the marks do nothing."""
+    for item in items:
+        group = item.module.__name__
+        if group == "test_agreement_cv":
+            group += "[dragon]" if "dragon" in item.nodeid else "[box]"
+        item.add_marker(pytest.mark.xdist_group(group))

@@ -12,7 +12,7 @@
  * with the light seeds of pmc/light_seed.cl; the path's ends and steps: path_ends.h, path_step.h).
  *
  * Split by path class: candidates whose class (pmc/path_class.h path_class_of, from the S/D signature) is in the
- * recorder's split_mask are not offered to the reservoir; their energies are summed in split_e, to
+ * recorder's pt_mask are not offered to the reservoir; their energies are summed in pt_energy, to
  * be deposited as a path-tracing estimate. The reservoir then samples the remaining classes only.
  * Without `verts` the same choice is made (same random numbers) without storing the path: the PMC
  * driver traces a pool once for the energies and re-traces the seeds that get chains.
@@ -30,13 +30,13 @@
 
 typedef struct {
     __global PathVertex *verts;  /* MAX_PATH_VERTICES slots of this path, or 0: choose without storing */
-    int split_mask;              /* PATH_CLASS_* bits estimated by path tracing: never candidates */
+    int pt_mask;              /* PATH_CLASS_* bits estimated by path tracing: never candidates */
     float W;                     /* running sum of candidate luminance */
     float3 chosen_e;             /* energy of the kept candidate (rgb, before the 1/P(k) scaling) */
     int chosen_n;                /* its vertex count, camera vertex included */
     int chosen_nee;              /* 1: it ends with the NEE light vertex in light_vtx */
     int chosen_class;            /* PATH_CLASS_* of the kept candidate */
-    float3 split_e;              /* summed energy of the candidates of the split classes */
+    float3 pt_energy;              /* summed energy of the candidates of the pt classes */
     PathVertex light_vtx;
     Rng rng;                     /* reservoir decisions */
     /* signature of the path so far */
@@ -54,7 +54,7 @@ inline void recorder_begin(PathRecorder *rec, const __global Camera *cam, float3
     rec->chosen_n = 0;
     rec->chosen_nee = 0;
     rec->chosen_class = 0;
-    rec->split_e = (float3)(0.0f);
+    rec->pt_energy = (float3)(0.0f);
     rec->nonspec = 0;
     rec->v1_spec = 0;
     rec->v2_spec = 0;
@@ -86,8 +86,8 @@ inline void recorder_candidate(PathRecorder *rec, float3 e, int n_vertices, int 
     float l = luminance(e);
     if (!reservoir_candidate(l)) return;
     int cls = path_class_of(rec->nonspec, n_vertices - 2, rec->v1_spec, rec->v2_spec);
-    if (cls & rec->split_mask) {   /* estimated by path tracing, never redistributed */
-        rec->split_e += e;
+    if (cls & rec->pt_mask) {   /* estimated by path tracing, never redistributed */
+        rec->pt_energy += e;
         return;
     }
     if (reservoir_offer(&rec->W, l, &rec->rng)) {  /* keep with probability l / W (pmc/seed_record.h) */
@@ -191,9 +191,9 @@ inline float3 trace_camera_path(const SceneData *s, float x, float y, uint seed,
         o = offset_point(s, h.p, h.ng, bs.wi);
         d = bs.wi;
         if (seg >= s->rr_start) {
-            float q;
-            if (!roulette_continues(max3(beta) * eta_scale, u1.z, &q)) break;
-            beta /= q;
+            float p_continue;
+            if (!roulette_continues(max3(beta) * eta_scale, u1.z, &p_continue)) break;
+            beta /= p_continue;
         }
     }
     return L;

@@ -20,11 +20,11 @@ inline int sampled_lobe_flags(const BsdfSample *bs) {
     return (bs->delta && bs->lobe == BSDF_LOBE_REFRACT) ? VTX_REFRACT : 0;
 }
 
-/* Russian roulette on the throughput measure m: continue with probability *q = min(m, 0.95) (u uniform);
- * a surviving path divides its throughput by *q */
-inline int roulette_continues(float m, float u, float *q) {
-    *q = fmin(m, 0.95f);
-    return u < *q;
+/* Russian roulette on the throughput measure m: continue with probability *p_continue = min(m, 0.95)
+ * (u uniform); a surviving path divides its throughput by *p_continue */
+inline int roulette_continues(float m, float u, float *p_continue) {
+    *p_continue = fmin(m, 0.95f);
+    return u < *p_continue;
 }
 
 #endif

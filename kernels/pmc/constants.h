@@ -40,7 +40,7 @@
                                              pmc/path_class.h, set by path_signature; the host reads it) */
 
 /* ---- seed kernel modes ---------------------------------------------------------------------- */
-#define SEED_MODE_ENERGY 0   /* trace, splat the split classes, track, report W and f; no path kept */
+#define SEED_MODE_ENERGY 0   /* trace, splat the pt classes, track, report W and f; no path kept */
 #define SEED_MODE_RECORD 1   /* re-trace the same path (same random numbers) and store it in a slot */
 
 /* ---- pools (PathHeader.pool) ------------------------------------------------------------------ */

@@ -31,7 +31,7 @@
 #include "pmc/seed_record.h"
 #include "pmc/technique_pdf.h"
 
-__kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global ulong *ids,
+__kernel void pmc_light_seed(SCENE_PARAMS, uint rng_seed, int mode, const __global ulong *ids,
                              const __global float *R, const __global int *slots, int n, float scale,
                              __global float4 *energy_out, __global float2 *pos_out, __global int *cand_out,
                              __global PathVertex *verts, __global PathHeader *hdr, __global uint *ray_acc,
@@ -43,8 +43,8 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
     ulong path_id = ids[i];
     uint rays = 0;
     PathVertex y[MAX_PATH_VERTICES];
-    Rng rl = rng_init(seed, RNG_PURPOSE_LIGHT, path_id, 0u);
-    Rng rres = rng_init(seed, RNG_PURPOSE_SEED, path_id, 1u);
+    Rng rl = rng_init(rng_seed, RNG_PURPOSE_LIGHT, path_id, 0u);
+    Rng rres = rng_init(rng_seed, RNG_PURPOSE_SEED, path_id, 1u);
     float4 u0 = rng_next4(&rl);
     float W = 0.0f;
     float3 chosen_e = (float3)(0.0f);
@@ -94,7 +94,7 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
                 }
             }
             if (k == max_k) break;
-            Rng r = rng_init(seed, RNG_PURPOSE_BSDF, path_id, (uint)k);
+            Rng r = rng_init(rng_seed, RNG_PURPOSE_BSDF, path_id, (uint)k);
             float4 ub = rng_next4(&r);
             BsdfSample bs;
             if (!continue_by_bsdf(m, wo, &h, ub.xyz, TRANSPORT_IMPORTANCE, &bs)) break;
@@ -108,10 +108,10 @@ __kernel void pmc_light_seed(SCENE_PARAMS, uint seed, int mode, const __global u
             o = offset_point(&s, h.p, h.ng, bs.wi);
             d = bs.wi;
             if (k >= s.rr_start) {
-                float q;
-                if (!roulette_continues(max3(tp), ub.w, &q)) break;
-                beta /= q;
-                tp /= q;
+                float p_continue;
+                if (!roulette_continues(max3(tp), ub.w, &p_continue)) break;
+                beta /= p_continue;
+                tp /= p_continue;
             }
         }
     }

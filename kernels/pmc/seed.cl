@@ -2,7 +2,7 @@
  *
  * pmc_seed, mode SEED_MODE_ENERGY: one camera path per position (camera_path.h explains the choice of
  *   one candidate); reports the kept candidate's energy f = e_k / P(k) (rgb, w = W = lum) and class,
- *   splats the split classes' energy x R at the position (their path-tracing estimate), and adds the
+ *   splats the pt classes' energy x R at the position (their path-tracing estimate), and adds the
  *   full estimate to the tracking image (per pixel: sum rgb + count, and sum lum, sum lum^2).
  * pmc_seed, mode SEED_MODE_RECORD: the same paths (same ids, hence the same random numbers and the same
  *   choice) re-traced and stored into the given population slots, with their headers.
@@ -19,10 +19,10 @@
 #include "pmc/seed_record.h"
 #include "pmc/technique_pdf.h"
 
-__kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int pool,
+__kernel void pmc_seed(SCENE_PARAMS, uint rng_seed, int mode, int pt_mask, int pool,
                        const __global ulong *ids, const __global float2 *positions, const __global float *R,
                        const __global int *slots, int n,
-                       __global float4 *energy_out, __global float4 *split_out, __global int *class_out, __global int *sig_out,
+                       __global float4 *energy_out, __global float4 *pt_out, __global int *class_out, __global int *sig_out,
                        __global float4 *splat, __global float4 *track,
                        __global PathVertex *verts, __global PathHeader *hdr, __global uint *ray_acc,
                        int balance, float nE, float nL, __global float *w_out, __global PathVertex *scratch) {
@@ -35,15 +35,15 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
     rec.verts = 0;
     if (mode == SEED_MODE_RECORD) rec.verts = verts + (size_t)slots[i] * MAX_PATH_VERTICES;
     else if (balance) rec.verts = scratch + (size_t)i * MAX_PATH_VERTICES;
-    rec.split_mask = split_mask;
-    rec.rng = rng_init(seed, RNG_PURPOSE_SEED, path_id, 0u);
+    rec.pt_mask = pt_mask;
+    rec.rng = rng_init(rng_seed, RNG_PURPOSE_SEED, path_id, 0u);
     uint rays = 0;
-    float3 L = trace_camera_path(&s, pos.x, pos.y, seed, path_id, &rays, &rec);
+    float3 L = trace_camera_path(&s, pos.x, pos.y, rng_seed, path_id, &rays, &rec);
     int ok = rec.chosen_n > 0 && rec.W > 0.0f && isfinite(rec.W);
     float3 f = ok ? reservoir_energy(rec.chosen_e, rec.W) : (float3)(0.0f);
     if (mode == SEED_MODE_ENERGY) {
         energy_out[i] = (float4)(f, ok ? rec.W : 0.0f);
-        split_out[i] = (float4)(rec.split_e, luminance(rec.split_e));
+        pt_out[i] = (float4)(rec.pt_energy, luminance(rec.pt_energy));
         class_out[i] = ok ? rec.chosen_class : 0;
         sig_out[i] = ok ? rec.chosen_sig : 0;
         float wE = 1.0f;
@@ -53,8 +53,8 @@ __kernel void pmc_seed(SCENE_PARAMS, uint seed, int mode, int split_mask, int po
         }
         if (balance) w_out[i] = wE;
         float r = R[i];
-        if (all_finite3(rec.split_e) && max3(rec.split_e) > 0.0f)
-            splat_add(splat, camera->width, camera->height, pos.x, pos.y, rec.split_e * r);
+        if (all_finite3(rec.pt_energy) && max3(rec.pt_energy) > 0.0f)
+            splat_add(splat, camera->width, camera->height, pos.x, pos.y, rec.pt_energy * r);
         if (all_finite3(L)) {
             int pix = raster_pixel(camera->width, camera->height, pos.x, pos.y);
             if (pix >= 0) {
