@@ -24,6 +24,7 @@ across the crop's edge, is 4-8 % there against 6-21 % for the 10-pixel core used
 deposit error (-D PMC_TEST_QUANTUM_SCALE) fails on both scenes, and a planted 6 % error of the caustic
 chains' deposits alone (-D PMC_TEST_CAUSTIC_QUANTUM_SCALE, 3.3 % of the crop) fails in the box's crop.
 """
+import math
 from functools import lru_cache
 from pathlib import Path
 
@@ -225,10 +226,11 @@ def assert_agrees(name, runs):
           "smallest crop error seen:", smallest_crop_error(runs, ref, var, crop))
     assert ok, s
     g = ALL[name][6] if len(ALL[name]) > 6 and ALL[name][6] is not None else GLOBAL_POWER[sc]
-    assert A.cv_power(runs, ref, var, 1 - g) and A.cv_power(runs, ref, var, 1 + g), f"{g:.0%} global error not seen"
+    ok_g, why = A.cv_power_check(runs, ref, var, g)   # a one-sided failure beside a large t: a failed agreement
+    assert ok_g, f"{name}: {why}"
     if c is not None:
-        assert A.cv_power(runs, ref, var, 1 - c, crop) and A.cv_power(runs, ref, var, 1 + c, crop), \
-            f"{c:.0%} crop error not seen"
+        ok_c, why = A.cv_power_check(runs, ref, var, c, crop)
+        assert ok_c, f"{name}: {why}"
     # the chains alone (E[D] = 0): agree, and a deposit error of 2 % of the image is seen
     ok_d, sd = A.redistribution_agrees(runs, ref, crop)
     print("  chains alone:", {k: (round(v, 4) if isinstance(v, float) else v) for k, v in sd.items()},
@@ -289,6 +291,36 @@ def test_planted_caustic_error_fails_in_the_crop():
 
 
 @pytest.mark.parametrize("pool", ["stratified", "variance+caustics"])
+def _synthetic_runs(bias, sd, K=24, J=24, H=8, W=8, seed=5):
+    """CVRuns whose estimate is exactly the reference x (1 + bias), with standard error sd (D's runs around 0
+    and the seed-only runs around the biased image, each sample's mean and spread exact)."""
+    rng = np.random.default_rng(seed)
+
+    def exact(n, mean, spread):   # n values of sample mean `mean` and sample standard deviation `spread`
+        z = rng.normal(size=n)
+        return (mean + spread * (z - z.mean()) / z.std(ddof=1))[:, None, None, None]
+
+    ref = np.ones((H, W, 3))
+    D = exact(K, 0.0, sd * math.sqrt(K / 2)) * np.ones((K, H, W, 3))
+    Q = exact(J, 1 + bias, sd * math.sqrt(J / 2)) * np.ones((J, H, W, 3))
+    return A.CVRuns(images=D + 0.5, seed_images=np.full((K, H, W, 3), 0.5), seed_only=Q), ref, np.zeros_like(ref)
+
+
+def test_a_power_failure_beside_a_large_t_is_reported_as_a_failed_agreement():
+    """Issue 22: a 3 % bias (t ~ +3, below the agreement's limit) makes the 4 % power check fail on the + side
+    only: reported as a failed agreement with its t; without a bias, the same power failure (too few runs)
+    says the runs lack power; with enough runs both sides are rejected."""
+    runs, ref, var = _synthetic_runs(bias=0.03, sd=0.01)
+    assert A.cv_agrees(runs, ref, var, block=None)[0]            # the agreement statistic alone passes
+    ok, why = A.cv_power_check(runs, ref, var, 0.04)
+    assert not ok and why.startswith("agreement FAILED") and "t = +" in why, why
+    runs, ref, var = _synthetic_runs(bias=0.0, sd=0.015)
+    ok, why = A.cv_power_check(runs, ref, var, 0.04)
+    assert not ok and "lack power" in why, why
+    runs, ref, var = _synthetic_runs(bias=0.0, sd=0.005)
+    assert A.cv_power_check(runs, ref, var, 0.04) == (True, "")
+
+
 def test_seed_image_is_what_a_seed_only_run_renders(pool):
     """PMCERE.seed_image() is the flush of every seed plus the split classes: a seed-only run's image equals
     it, and in a run with chains it holds the same seeds (the pre-pass and chains never write it)."""

@@ -192,6 +192,41 @@ def cv_power(runs: CVRuns, ref, ref_var, factor, crop=None, block=4):
     return abs(s["t_crop"]) > stats.t.isf(CV_T_ALPHA, s["dof_crop"])
 
 
+
+BIAS_T = 2.5   # an agreement |t| above this toward a power check's unrejected side: that failure is a bias
+
+
+def cv_power_check(runs: CVRuns, ref, ref_var, error, crop=None, block=4):
+    """(ok, message): whether the control-variate test rejects the reference scaled by 1 - ``error`` and by
+    1 + ``error`` (in the crop only when ``crop`` is given, as cv_power), with every statistic in the message.
+
+    A power check that fails on one side only, while the agreement t itself points to that side with
+    |t| > BIAS_T, is not a lack of power: the images sit between the reference and the scaled one — a bias
+    smaller than the test's agreement threshold but of the size the power check is about. It is reported
+    as a failed agreement, with the t ("agreement FAILED ..."); any other failure as a lack of power, with
+    the t of both sides beside the agreement's."""
+    from scipy import stats
+    t_key, dof_key = ("t_whole", "dof_whole") if crop is None else ("t_crop", "dof_crop")
+    region = "whole image" if crop is None else "caustic crop"
+    t0 = cv_statistic(runs, ref, ref_var, crop, block)[t_key]
+    sides = {}
+    for sign in (-1, 1):
+        s = cv_statistic(runs, scaled_reference(ref, 1 + sign * error, crop), ref_var, crop, block)
+        t_max = float(stats.t.isf(CV_T_ALPHA, s[dof_key]))
+        sides[sign] = (abs(s[t_key]) > t_max, s[t_key], t_max)
+    if all(v[0] for v in sides.values()):
+        return True, ""
+    detail = "; ".join(f"against the reference x {1 + sign * error:g}: t = {t:+.2f} (limit {t_max:.2f})"
+                       for sign, (_, t, t_max) in sides.items())
+    missed = [sign for sign, v in sides.items() if not v[0]]
+    if len(missed) == 1 and np.sign(t0) == missed[0] and abs(t0) > BIAS_T:
+        where = "above" if t0 > 0 else "below"
+        return False, (f"agreement FAILED in the {region}: t = {t0:+.2f}, the images {where} the reference "
+                       f"(|t| > {BIAS_T} one-sided), and a {error:.0%} error on that side is not rejected "
+                       f"({detail}): a bias, not a lack of power")
+    return False, f"{error:.0%} {region} error not seen (agreement t = {t0:+.2f}; {detail}): the runs lack power"
+
+
 # Every run is computed once per session: configurations that share runs (the seed-only runs of a pool do
 # not depend on what the chains do; a count that is a prefix of another's) get the very arrays a fresh run
 # gives. A run is fixed by its scene, its validated settings, its seed, its kernel defines, the planted
