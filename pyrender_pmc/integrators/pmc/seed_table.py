@@ -158,3 +158,16 @@ class SeedTable:
         """(energy owed W R, energy deposited) per started seed whose chains all finished (n, 2)."""
         done = (self.state == STARTED) & (self.chains_done == self.n_chains)
         return np.stack([self.energy[done], self.deposited[done]], -1)
+
+    def per_seed(self) -> dict:
+        """Every seed's record (arrays over the global seed index, for the tests' per-class deposit
+        identity): ``pool_id`` and ``path_class`` of its batch, ``W``, its regeneration weight ``R``, the
+        energy it is owed (``owed`` = W R), its chain count, what its finished chains deposited, ``state``
+        (NOT_REACHED, STARTED, FLUSHED) and ``finished`` (started and every chain finished)."""
+        cat = lambda name: (np.concatenate([np.asarray(getattr(b, name), np.float64) for b in self.batches])
+                            if self.batches else np.zeros(0))
+        pool_id = np.concatenate([np.full(b.n, b.pool_id) for b in self.batches]) if self.batches else np.zeros(0)
+        return {"pool_id": pool_id.astype(np.int64), "path_class": cat("path_class").astype(np.int64),
+                "W": cat("W"), "R": cat("R"), "owed": self.energy.copy(), "n_chains": self.n_chains.copy(),
+                "deposited": self.deposited.copy(), "state": self.state.copy(),
+                "finished": (self.state == STARTED) & (self.chains_done == self.n_chains)}
