@@ -4,12 +4,13 @@ Per seed, everything it deposits — by its chains, or by the flush when the T c
 W R in expectation (W its luminance energy, R its regeneration weight: the pixel pool's R_variance, times w_E
 in the caustic class; w_L for light seeds), whatever r_mode puts R into (the chain count, "count"; every
 deposit, "quantum"). The chained seeds' differences deposited − W R are independent, so per seed class
-(pool × path class) their sum over their root sum of squares is a z-score; the flushed seeds are paid f R
-exactly, so lum(flush image).sum() == stats["energy_flushed"] == Σ W R over them to float rounding.
+(pool × path class × R below or above 1/2: all fixed before the chains run) their sum over their root sum
+of squares is a z-score; the flushed seeds are paid f R exactly, so lum(flush image).sum() ==
+stats["energy_flushed"] == Σ W R over them to float rounding.
 
 The settings make R far from 1 for many seeds (variance pool on a 16x16 image: R_variance down to 0.2;
-caustics pool with few light paths: w_E and w_L both well inside (0, 1), and per-path weights with
-caustic_weights="balance"), so that a slip that applies R twice (R² instead of R), or √R, or w_L twice on
+caustics pool: w_E = 0.035 on eye seeds in the caustic class, per-path w_L(x) down to ~0.1 with
+caustic_weights="balance", and w_L = 0.78 with few light paths), so that a slip that applies R twice (R² instead of R), or √R, or w_L twice on
 light seeds is a large error in some class. The planted-defect tests below show each such slip is rejected.
 """
 import math
@@ -40,9 +41,13 @@ def ds16(cbox_path):
     return DeviceScene(pp.load_scene(cbox_path), pp.get_context(), resolution=(16, 16))
 
 
-def render(ds, regeneration, r_mode, weights="constant", seed=11):
+# constant caustic weights with few light paths per iteration: w_L = 0.78 (w_E = 0.22), ~170 light seeds
+FEW_LIGHT_PATHS = dict(n_caustics=32, S=150)
+
+
+def render(ds, regeneration, r_mode, weights="constant", seed=11, **extra):
     p = PMCERE(ds, PMCSettings(regeneration=regeneration, r_mode=r_mode, caustic_weights=weights,
-                               **{**BASE, **POOL_EXTRA[regeneration]}), seed=seed)
+                               **{**BASE, **POOL_EXTRA[regeneration], **extra}), seed=seed)
     p.run()
     return p
 
@@ -93,10 +98,21 @@ def test_every_seed_deposits_W_R(ds16, regeneration, r_mode, weights):
     (stratified, variance: S = 20; caustics pools: S = 40); light seeds with R >= 1/2 10-12 %, with R < 1/2
     (balance weights) ~40 %; eye seeds in the caustic class with constant w_E = 0.035 only a factor ~2-8
     (few, heavy-tailed). The variance pool's R (0.2..1) and the balance weights' w_L (mean 0.3 below 1/2)
-    make R² instead of R a 50-80 % error in those classes (the planted tests below). Not seen at this
-    budget: w_L twice with constant weights (w_L = 0.965 here: a 3.5 % error on the light seeds)."""
+    make R² instead of R a 50-80 % error in those classes (the planted tests below). w_L twice with
+    constant weights (w_L = 0.965 here: a 3.5 % error) is left to the few-light-paths test below."""
     p = render(ds16, regeneration, r_mode, weights)
     check_deposits(p)
+
+
+@pytest.mark.parametrize("r_mode", ["count", "quantum"])
+def test_light_seeds_deposit_w_L_with_constant_weights(ds16, r_mode):
+    """The caustics pool with few light paths (N_L = 32 per iteration, 150 iterations): constant w_L = 0.78,
+    so the light seeds alone form a class of ~170 seeds whose deposits are checked to 5-6 % (4σ / Σ W R,
+    measured, seed 11); w_L twice is a 22 % error there (planted below)."""
+    p = render(ds16, "caustics", r_mode, **FEW_LIGHT_PATHS)
+    assert p.stats["caustic_w_L"] == pytest.approx(0.776, abs=0.05)
+    table = check_deposits(p)
+    assert sum(v[1] for k, v in table.items() if k.startswith("light/")) >= 100
 
 
 # -- the planted defects: each must be rejected ------------------------------------------------------
@@ -135,18 +151,22 @@ PLANTED = [("R-squared-count", "variance", "count", "constant"),
            ("sqrt-R", "variance", "count", "constant"),
            ("w_L-twice", "caustics", "count", "balance"),
            ("w_L-twice", "caustics", "quantum", "balance"),
-           ("w_L-twice", "variance+caustics", "count", "balance")]
+           ("w_L-twice", "variance+caustics", "count", "balance"),
+           ("w_L-twice", "caustics", "quantum", "constant/few-light-paths")]
 
 
 @pytest.mark.parametrize("defect,regeneration,r_mode,weights", PLANTED, ids=["-".join(c) for c in PLANTED])
 def test_planted_deposit_defect_is_rejected(ds16, monkeypatch, defect, regeneration, r_mode, weights):
-    """Each planted slip of R (R² in count mode; √R; w_L twice on light seeds only) fails check_deposits."""
+    """Each planted slip of R (R² in count mode; √R; w_L twice on light seeds only) fails check_deposits.
+    Measured (seed 11), the most distant class: R² variance z = −52 (eye/direct, R < 1/2), R² caustics
+    z = −9.6 (eye/caustic, R = w_E = 0.035); √R variance z ≈ +20; w_L twice with balance weights z = −6.6
+    to −7.8 (light, R < 1/2), with constant w_L = 0.78 z ≈ −9.6 — each beyond the 4.5 of the check."""
     if defect == "w_L-twice":
         _plant_w_L_twice(monkeypatch)
     else:
         monkeypatch.setattr(driver, "r_mode_weights", _r_squared_in_count if defect == "R-squared-count"
                             else _sqrt_R)
-    p = render(ds16, regeneration, r_mode, weights)
-    with pytest.raises(AssertionError, match="deposited != W R") as e:
+    weights, _, few = weights.partition("/")
+    p = render(ds16, regeneration, r_mode, weights, **(FEW_LIGHT_PATHS if few else {}))
+    with pytest.raises(AssertionError, match="deposited != W R"):
         check_deposits(p)
-    print(defect, regeneration, r_mode, weights, e.value)
