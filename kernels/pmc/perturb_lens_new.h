@@ -86,6 +86,16 @@ inline float lens_new_links(const __global PathVertex *a, const __global PathVer
         } else {
             g *= edge_geometry(p, &far);
         }
+#elif defined(PMC_TEST_LINK_TRANSMITTED_COSINE)
+        /* deliberately wrong, tests only: at a held refracting vertex, the cosine of the transmitted side
+         * (toward x_{i+2}) instead of the incident side (toward x_i) */
+        if ((far.flags & VTX_SPECULAR) && (far.flags & VTX_REFRACT)) {
+            PathVertex after = (i + 2 < split) ? a[i + 2] : b[i + 2];
+            float3 dl = far.p.xyz - p;
+            g *= fabs(dot(far.ng.xyz, normalize(after.p.xyz - far.p.xyz))) / dot(dl, dl);
+        } else {
+            g *= edge_geometry(p, &far);
+        }
 #else
         g *= edge_geometry(p, &far);
 #endif
