@@ -6,17 +6,31 @@
     differences of the slab map: the check the tilted mirror does for a reflection, here through two refractions.
     A planted defect, the cosine of the transmitted side instead of the incident side at the held refracting
     vertex (-D PMC_TEST_LINK_TRANSMITTED_COSINE, kernels/pmc/perturb_lens_new.h), fails it.
+(b) Through a curved refractor, an analytic glass sphere between a floor and a small light (its caustic E D S S L):
+    chains started from exact samples of C keep C's pixel distribution after 100 mutations (chi^2, as the slab and
+    mirror checks), for lens="new" (sphere entry x2 held, exit and light point new) and for Veach's caustics
+    perturbation (light point held, the rest re-traced from it). The exact samples come from light tracing in numpy
+    with rejection (sphere_exact_samples): a third derivation of the target, in the light's coordinates, so each
+    kernel is checked against a density it does not share (lens="new": the target in (u, A(x2)); the caustics
+    perturbation: in (u, A(light)) over |d omega / du|, which the sampler's formula shares but lens="new" does not).
+    Planted: the transmitted-side cosine (lens="new") and the caustics perturbation's dropped du/dA(x1)
+    (-D PMC_TEST_DROP_CAUSTIC_JACOBIAN) each fail it.
 """
+import functools
+
 import numpy as np
 import pyopencl as cl
 import pytest
 
+import pyrender_pmc as pp
 from pyrender_pmc import layout
+from pyrender_pmc.integrators.pmc import PMCSettings
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from pmc_probes import (MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, run_proposals,
-                        set_camera_vertex, set_vertex)
-from test_pmc_lens_new import SLAB_B, SLAB_IOR, SLAB_LY, SLAB_T, slab_exact_samples, slab_scene, slab_target
+from pmc_probes import (LE, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, camera_rays,
+                        final_chi2, run_chains, run_proposals, set_camera_vertex, set_vertex)
+from test_pmc_lens_new import (SLAB_IOR, SLAB_LY, SLAB_T, _fresnel, _refract, _sphere_t, slab_exact_samples,
+                               slab_scene, slab_target)
 
 COSINE_DEFECT = "PMC_TEST_LINK_TRANSMITTED_COSINE"
 
@@ -109,3 +123,173 @@ def test_slab_ratio_check_detects_the_transmitted_cosine(ctx):
     (-D PMC_TEST_LINK_TRANSMITTED_COSINE) fails: some ratio is off by more than 1 % (5x the tolerance)"""
     kern, ref, _ = slab_ratios_vs_fd(ctx, defines={COSINE_DEFECT: 1})
     assert np.max(np.abs(kern / ref - 1)) > 1e-2
+
+
+# ---- (b) a curved refractor: chains through an analytic glass sphere keep the target ------------------------
+# A floor, a glass sphere above it and a small light above the sphere (facing down). Paths E D S S L: floor x1 ->
+# sphere x2 (where the eye-side path enters; held by lens="new") -> sphere x3 (exit toward the light) -> light
+# point x4. The floor lies well beyond the sphere's focus and the light is extended, so the caustic is a broad
+# spot (with its fold ring blurred); the camera frames it and sees neither the sphere nor the light.
+
+SPH_C, SPH_R, SPH_IOR = np.array([0.0, 1.6, 0.0]), 0.4, 1.5
+SPH_LY, SPH_LH = 3.0, 0.3  # the light's height and half width
+SPH_LIGHT = np.array([[SPH_LH, SPH_LY, -SPH_LH], [SPH_LH, SPH_LY, SPH_LH], [-SPH_LH, SPH_LY, SPH_LH],
+                      [-SPH_LH, SPH_LY, -SPH_LH]])  # faces -y
+SPH_RES = 32
+
+
+def sphere_scene(res):
+    return pp.load_scene({
+        "camera": {"origin": [0.0, 1.2, -2.2], "target": [0.0, 0.0, 0.0], "fov": 40, "resolution": [res, res]},
+        "materials": {"floor": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}, "k": {"type": "null"},
+                      "glass": {"type": "dielectric", "int_ior": SPH_IOR, "ext_ior": 1.0}},
+        "shapes": [{"type": "quad", "material": "floor",
+                    "vertices": [[-50, 0, -50], [-50, 0, 50], [50, 0, 50], [50, 0, -50]]},
+                   {"type": "quad", "material": "k", "emission": [LE] * 3, "vertices": SPH_LIGHT.tolist()},
+                   {"type": "sphere", "material": "glass", "center": SPH_C.tolist(), "radius": SPH_R}],
+        "integrator": {"max_segments": 4},
+    })
+
+
+def camera_project(cam, p):
+    """raster points of world points p (the inverse of camera_rays) and the unit directions eye -> p"""
+    o = cam["origin"][:3].astype(np.float64)
+    f, r, up = (cam[k][:3].astype(np.float64) for k in ("forward", "right", "up"))
+    t, a = float(cam["tan_half_fov"]), float(cam["aspect"])
+    W, H = int(cam["width"]), int(cam["height"])
+    d = p - o
+    z = d @ f
+    u = np.stack([((d @ r) / z / (t * a) + 1) * W / 2, (1 - (d @ up) / z / t) * H / 2], -1)
+    return u, d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def sphere_light_paths(cam, y, cos_t, phi):
+    """Light paths y -> x3 -> x2 -> x1 traced in numpy: from the light point y in the direction at angle
+    arccos(cos_t) from the axis y -> sphere centre (azimuth phi), refracted into the sphere at x3 and out at x2, to
+    the floor point x1. Returns (ok, u, x1, x2, x3, w) with w the target's density per unit light area and solid
+    angle at y up to a constant: C |du / d omega_y| = rho/pi (1 - F(x3)) (1 - F(x2)) Le |cos_y| du/dA(x1), the
+    light tracer's contribution (the chain's generalised geometry is |cos_y| d omega_y / (|cos_1| dA(x1)) by the
+    conservation of etendue, ior 1 at both ends; d omega_y / dA(x1) cancels against the change of variables, and
+    |cos_1| against the floor's shading cosine). ok: the sphere is hit, x1 is in the image and the camera sees it."""
+    axis = SPH_C - y
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    e1 = np.cross(axis, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(axis, e1)
+    sin_t = np.sqrt(1 - cos_t ** 2)
+    w0 = cos_t[:, None] * axis + sin_t[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+    t3, _ = _sphere_t(y, w0, SPH_C, SPH_R)
+    ok = t3 > 0
+    x3 = y + np.nan_to_num(t3)[:, None] * w0
+    n3 = (x3 - SPH_C) / SPH_R
+    w1, ok1 = _refract(-w0, n3, SPH_IOR)
+    w1 = np.nan_to_num(w1)
+    _, t2 = _sphere_t(x3, w1, SPH_C, SPH_R)
+    x2 = x3 + np.nan_to_num(t2)[:, None] * w1
+    n2 = (x2 - SPH_C) / SPH_R
+    w2, ok2 = _refract(-w1, -n2, 1 / SPH_IOR)
+    w2 = np.nan_to_num(w2)
+    ok &= ok1 & ok2 & np.isfinite(t2) & (w2[:, 1] < 0)
+    x1 = x2 + (-x2[:, 1] / np.where(w2[:, 1] < 0, w2[:, 1], -1.0))[:, None] * w2
+    u, we = camera_project(cam, x1)
+    o = cam["origin"][:3].astype(np.float64)
+    ok &= np.all((u >= 0) & (u < np.array([cam["width"], cam["height"]])), 1)
+    tc, _ = _sphere_t(o, we, SPH_C, SPH_R)
+    ok &= ~(tc < np.linalg.norm(x1 - o, axis=1))  # the sphere does not hide x1 (the light is above the camera)
+    fw = cam["forward"][:3].astype(np.float64)
+    du_dA = np.abs(we[:, 1]) / ((we @ fw) ** 3 * np.sum((x1 - o) ** 2, 1))
+    T = (1 - _fresnel(np.abs((-w0 * n3).sum(1)), SPH_IOR)) * (1 - _fresnel(np.abs((w2 * n2).sum(1)), SPH_IOR))
+    w = T * np.abs(w0[:, 1]) * du_dA
+    return ok, u, x1, x2, x3, np.where(ok, w, 0.0)
+
+
+def sphere_exact_samples(cam, n, rng, pilot=200_000, batch=200_000):
+    """Exact samples of the target C over the sphere's caustic paths, by rejection from light tracing: y uniform on
+    the light, the direction uniform in the cone of the sphere seen from y (solid angle Omega(y)), accepted with
+    probability Omega(y) w / envelope (w of sphere_light_paths: the target's density per light area and solid
+    angle); the envelope is 1.25 x the largest value of a pilot sample, and every draw is checked against it.
+    Returns u, y, x1, x2, x3."""
+    assert cam["origin"][1] < SPH_LY  # camera rays to the floor go down: the light never hides x1
+
+    def draw(k):
+        y = SPH_LIGHT[0] + rng.uniform(0, 1, (k, 1)) * (SPH_LIGHT[1] - SPH_LIGHT[0]) + \
+            rng.uniform(0, 1, (k, 1)) * (SPH_LIGHT[3] - SPH_LIGHT[0])
+        cos_a = np.sqrt(1 - SPH_R ** 2 / np.sum((SPH_C - y) ** 2, 1))
+        cos_t = 1 - rng.uniform(0, 1, k) * (1 - cos_a)
+        ok, u, x1, x2, x3, w = sphere_light_paths(cam, y, cos_t, rng.uniform(0, 2 * np.pi, k))
+        return w * 2 * np.pi * (1 - cos_a), (u, y, x1, x2, x3)
+    env = 1.25 * draw(pilot)[0].max()
+    out, got = [[] for _ in range(5)], 0
+    while got < n:
+        w, arrays = draw(batch)
+        assert w.max() < env, "the envelope is too low"
+        acc = rng.uniform(0, env, batch) < w
+        for lst, arr in zip(out, arrays):
+            lst.append(arr[acc])
+        got += int(acc.sum())
+    return [np.concatenate(a)[:n] for a in out]
+
+
+def sphere_paths(sc, cam, u, y, x1, x2, x3):
+    """stored paths camera -> floor x1 -> sphere x2 -> sphere x3 -> light point y (P, 5) of sphere_scene (the light
+    is prim 2, the sphere prim 4: after the 4 triangles), raster points u"""
+    v = np.zeros((len(u), 5), layout.PATH_VERTEX)
+    set_camera_vertex(v, cam, u)
+    glass = sc.material_index("glass")
+    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
+    set_vertex(v, 2, x2, (x2 - SPH_C) / SPH_R, VTX_SPECULAR | VTX_REFRACT, glass, prim=4)
+    set_vertex(v, 3, x3, (x3 - SPH_C) / SPH_R, VTX_SPECULAR | VTX_REFRACT | VTX_INSIDE, glass, prim=4)
+    set_vertex(v, 4, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=2, light=0)
+    return v
+
+
+@functools.lru_cache(maxsize=1)
+def _sphere_samples(P):
+    """exact samples for the chains and, independent of them, 4 P for the expected histogram (once for all runs)"""
+    cam = camera_record(sphere_scene(SPH_RES))[0]
+    rng = np.random.default_rng(89)
+    return sphere_exact_samples(cam, P, rng), sphere_exact_samples(cam, 4 * P, rng)[0]
+
+
+def run_sphere_chains(ctx, perturbation, defines=None, P=20_000, launches=4):
+    """final raster points of P chains started at exact samples, after launches x 25 mutations of `perturbation`
+    ("lens-new" or "caustic") each: (u, final, u2, stats)"""
+    sc = sphere_scene(SPH_RES)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    (u, y, x1, x2, x3), u2 = _sphere_samples(P)
+    v = sphere_paths(sc, cam, u, y, x1, x2, x3)
+    opts = dict(lens="new") if perturbation == "lens-new" else dict(perturbations=("caustic",))
+    final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), adapt_alpha="off",
+                                                    **opts), seed=97, defines=defines, launches=launches)
+    return u, final, u2, p.stats
+
+
+SPHERE_DEFECT = {"lens-new": COSINE_DEFECT, "caustic": "PMC_TEST_DROP_CAUSTIC_JACOBIAN"}
+
+
+@pytest.mark.parametrize("perturbation", ["lens-new", "caustic"])
+@pytest.mark.statistical
+def test_sphere_chains_keep_the_target_distribution(ctx, perturbation):
+    """chains through the glass sphere, started at exact samples of C, keep C's pixel distribution after 100
+    mutations (chi^2 against an independent exact sample), every mutation of the one perturbation tried"""
+    u, final, u2, st = run_sphere_chains(ctx, perturbation)
+    key = "lens_new" if perturbation == "lens-new" else "caustic"
+    assert st[f"{key}_tried"] == st["mutations_tried"]
+    assert st["not_perturbable"] == 0
+    acc = st[f"{key}_accepted"] / st[f"{key}_tried"]
+    assert 0.2 < acc < 0.99, acc
+    assert np.median(np.hypot(*(final - u).T)) > 1.0
+    chi2, p, cells = final_chi2(u, final, u2, SPH_RES)
+    assert p > 1e-3, f"{perturbation}: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
+
+
+@pytest.mark.parametrize("perturbation", ["lens-new", "caustic"])
+@pytest.mark.statistical
+def test_sphere_check_detects_a_planted_defect(ctx, perturbation):
+    """the same check fails with lens="new"'s link cosine on the transmitted side of the held sphere vertex
+    (PMC_TEST_LINK_TRANSMITTED_COSINE), and with the caustics perturbation's du/dA(x1) dropped
+    (PMC_TEST_DROP_CAUSTIC_JACOBIAN)"""
+    u, final, u2, _ = run_sphere_chains(ctx, perturbation, defines={SPHERE_DEFECT[perturbation]: 1})
+    chi2, p, cells = final_chi2(u, final, u2, SPH_RES)
+    assert p < 1e-6, f"{perturbation}: {SPHERE_DEFECT[perturbation]} not detected: chi2 {chi2:.1f} over {cells} cells"
