@@ -10,9 +10,10 @@
     chains started from exact samples of C keep C's pixel distribution after 100 mutations (chi^2, as the slab and
     mirror checks), for lens="new" (sphere entry x2 held, exit and light point new) and for Veach's caustics
     perturbation (light point held, the rest re-traced from it). The exact samples come from light tracing in numpy
-    with rejection (sphere_exact_samples): a third derivation of the target, in the light's coordinates, so each
-    kernel is checked against a density it does not share (lens="new": the target in (u, A(x2)); the caustics
-    perturbation: in (u, A(light)) over |d omega / du|, which the sampler's formula shares but lens="new" does not).
+    with rejection (sphere_exact_samples), the light tracer's density: the caustics perturbation's formula, resting
+    on the conservation of etendue through the sphere (checked by finite differences); lens="new"'s target in
+    (u, A(x2)) is a different derivation, so its run checks the two against each other, and the caustics run checks
+    that kernel's re-trace, angle ranges and acceptance.
     Planted: the transmitted-side cosine (lens="new") and the caustics perturbation's dropped du/dA(x1)
     (-D PMC_TEST_DROP_CAUSTIC_JACOBIAN) each fail it.
 """
@@ -27,8 +28,8 @@ from pyrender_pmc import layout
 from pyrender_pmc.integrators.pmc import PMCSettings
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from pmc_probes import (LE, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, camera_rays,
-                        final_chi2, run_chains, run_proposals, set_camera_vertex, set_vertex)
+from pmc_probes import (LE, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, final_chi2,
+                        run_chains, run_proposals, set_camera_vertex, set_vertex)
 from test_pmc_lens_new import (SLAB_IOR, SLAB_LY, SLAB_T, _fresnel, _refract, _sphere_t, slab_exact_samples,
                                slab_scene, slab_target)
 
@@ -109,7 +110,7 @@ def slab_ratios_vs_fd(ctx, defines=None, n=4096, starts=8):
 @pytest.mark.statistical
 def test_slab_lens_new_ratio_matches_target_with_fd_jacobian(ctx):
     """lens="new" on the slab: f(y)/f(x) = C(y) J(y) / (C(x) J(x)) to 2e-3 for every proposal (4096 from each of 8
-    exact samples), the ratios varying (the check has teeth)"""
+    exact samples; measured: 1.5e-5 at most), the ratios varying (the check has teeth)"""
     kern, ref, theta = slab_ratios_vs_fd(ctx)
     assert np.all(ref > 0)
     np.testing.assert_allclose(kern, ref, rtol=2e-3)
@@ -120,7 +121,8 @@ def test_slab_lens_new_ratio_matches_target_with_fd_jacobian(ctx):
 @pytest.mark.statistical
 def test_slab_ratio_check_detects_the_transmitted_cosine(ctx):
     """the same check with the link's cosine taken on the transmitted side of the held slab bottom
-    (-D PMC_TEST_LINK_TRANSMITTED_COSINE) fails: some ratio is off by more than 1 % (5x the tolerance)"""
+    (-D PMC_TEST_LINK_TRANSMITTED_COSINE) fails: some ratio is off by more than 1 % (5x the tolerance; measured:
+    38 % at most, 2.5 % in the median: the incidence angle at the held vertex spans 0 .. 62 degrees)"""
     kern, ref, _ = slab_ratios_vs_fd(ctx, defines={COSINE_DEFECT: 1})
     assert np.max(np.abs(kern / ref - 1)) > 1e-2
 
@@ -163,44 +165,56 @@ def camera_project(cam, p):
     return u, d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
-def sphere_light_paths(cam, y, cos_t, phi):
-    """Light paths y -> x3 -> x2 -> x1 traced in numpy: from the light point y in the direction at angle
-    arccos(cos_t) from the axis y -> sphere centre (azimuth phi), refracted into the sphere at x3 and out at x2, to
-    the floor point x1. Returns (ok, u, x1, x2, x3, w) with w the target's density per unit light area and solid
-    angle at y up to a constant: C |du / d omega_y| = rho/pi (1 - F(x3)) (1 - F(x2)) Le |cos_y| du/dA(x1), the
-    light tracer's contribution (the chain's generalised geometry is |cos_y| d omega_y / (|cos_1| dA(x1)) by the
-    conservation of etendue, ior 1 at both ends; d omega_y / dA(x1) cancels against the change of variables, and
-    |cos_1| against the floor's shading cosine). ok: the sphere is hit, x1 is in the image and the camera sees it."""
-    axis = SPH_C - y
-    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+def sphere_chain(p, w):
+    """the ray from p in unit direction w refracted into the glass sphere at its near root and out at its far root:
+    (ok, entry point, exit point, direction out); ok: the sphere is hit (no total reflection on a sphere's chord)"""
+    t_in, _ = _sphere_t(p, w, SPH_C, SPH_R)
+    ok = t_in > 0
+    a = p + np.nan_to_num(t_in)[:, None] * w
+    wi, ok1 = _refract(-w, (a - SPH_C) / SPH_R, SPH_IOR)
+    wi = np.nan_to_num(wi)
+    _, t_out = _sphere_t(a, wi, SPH_C, SPH_R)
+    b = a + np.nan_to_num(t_out)[:, None] * wi
+    wo, ok2 = _refract(-wi, -(b - SPH_C) / SPH_R, 1 / SPH_IOR)
+    return ok & ok1 & ok2 & np.isfinite(t_out), a, b, np.nan_to_num(wo)
+
+
+def to_plane(p, w, height):
+    """where the ray p + t w meets the horizontal plane y = height (t > 0 assumed by the callers' checks)"""
+    return p + ((height - p[:, 1]) / np.where(w[:, 1] != 0, w[:, 1], 1.0))[:, None] * w
+
+
+def cone_direction(axis, cos_t, phi):
+    """unit directions at angle arccos(cos_t) from the unit axes (azimuth phi)"""
     e1 = np.cross(axis, [1.0, 0.0, 0.0])
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(axis, e1)
     sin_t = np.sqrt(1 - cos_t ** 2)
-    w0 = cos_t[:, None] * axis + sin_t[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
-    t3, _ = _sphere_t(y, w0, SPH_C, SPH_R)
-    ok = t3 > 0
-    x3 = y + np.nan_to_num(t3)[:, None] * w0
-    n3 = (x3 - SPH_C) / SPH_R
-    w1, ok1 = _refract(-w0, n3, SPH_IOR)
-    w1 = np.nan_to_num(w1)
-    _, t2 = _sphere_t(x3, w1, SPH_C, SPH_R)
-    x2 = x3 + np.nan_to_num(t2)[:, None] * w1
-    n2 = (x2 - SPH_C) / SPH_R
-    w2, ok2 = _refract(-w1, -n2, 1 / SPH_IOR)
-    w2 = np.nan_to_num(w2)
-    ok &= ok1 & ok2 & np.isfinite(t2) & (w2[:, 1] < 0)
-    x1 = x2 + (-x2[:, 1] / np.where(w2[:, 1] < 0, w2[:, 1], -1.0))[:, None] * w2
+    return cos_t[:, None] * axis + sin_t[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+
+
+def sphere_light_paths(cam, y, w0):
+    """Light paths y -> x3 -> x2 -> x1 traced in numpy: from the light point y in unit direction w0, refracted into
+    the sphere at x3 and out at x2, to the floor point x1. Returns (ok, u, x1, x2, x3, w) with w the target's density
+    per unit light area and solid angle at y up to a constant: C |du / d omega_y| = rho/pi (1 - F(x3)) (1 - F(x2)) Le
+    |cos_y| du/dA(x1), the light tracer's contribution (the chain's generalised geometry d omega_1 / dA(y) is
+    |cos_y| d omega_y / (|cos_1| dA(x1)), the conservation of etendue with ior 1 at both ends, which
+    test_sphere_chain_geometry_conserves_etendue checks by finite differences; d omega_y / dA(x1) cancels against the
+    change of variables, and |cos_1| against the floor's shading cosine). ok: the sphere is hit, x1 is in the image
+    and the camera sees it."""
+    ok, x3, x2, w2 = sphere_chain(y, w0)
+    ok &= w2[:, 1] < 0
+    x1 = to_plane(x2, w2, 0.0)
     u, we = camera_project(cam, x1)
     o = cam["origin"][:3].astype(np.float64)
     ok &= np.all((u >= 0) & (u < np.array([cam["width"], cam["height"]])), 1)
     tc, _ = _sphere_t(o, we, SPH_C, SPH_R)
     ok &= ~(tc < np.linalg.norm(x1 - o, axis=1))  # the sphere does not hide x1 (the light is above the camera)
     fw = cam["forward"][:3].astype(np.float64)
-    du_dA = np.abs(we[:, 1]) / ((we @ fw) ** 3 * np.sum((x1 - o) ** 2, 1))
-    T = (1 - _fresnel(np.abs((-w0 * n3).sum(1)), SPH_IOR)) * (1 - _fresnel(np.abs((w2 * n2).sum(1)), SPH_IOR))
-    w = T * np.abs(w0[:, 1]) * du_dA
-    return ok, u, x1, x2, x3, np.where(ok, w, 0.0)
+    du_dA = np.abs(we[:, 1]) / ((we @ fw) ** 3 * np.sum((x1 - o) ** 2, 1))  # the pinhole's, up to W H / A
+    n3, n2 = (x3 - SPH_C) / SPH_R, (x2 - SPH_C) / SPH_R
+    T = (1 - _fresnel(np.abs((w0 * n3).sum(1)), SPH_IOR)) * (1 - _fresnel(np.abs((w2 * n2).sum(1)), SPH_IOR))
+    return ok, u, x1, x2, x3, np.where(ok, T * np.abs(w0[:, 1]) * du_dA, 0.0)
 
 
 def sphere_exact_samples(cam, n, rng, pilot=200_000, batch=200_000):
@@ -215,8 +229,9 @@ def sphere_exact_samples(cam, n, rng, pilot=200_000, batch=200_000):
         y = SPH_LIGHT[0] + rng.uniform(0, 1, (k, 1)) * (SPH_LIGHT[1] - SPH_LIGHT[0]) + \
             rng.uniform(0, 1, (k, 1)) * (SPH_LIGHT[3] - SPH_LIGHT[0])
         cos_a = np.sqrt(1 - SPH_R ** 2 / np.sum((SPH_C - y) ** 2, 1))
-        cos_t = 1 - rng.uniform(0, 1, k) * (1 - cos_a)
-        ok, u, x1, x2, x3, w = sphere_light_paths(cam, y, cos_t, rng.uniform(0, 2 * np.pi, k))
+        axis = (SPH_C - y) / np.linalg.norm(SPH_C - y, axis=1, keepdims=True)
+        w0 = cone_direction(axis, 1 - rng.uniform(0, 1, k) * (1 - cos_a), rng.uniform(0, 2 * np.pi, k))
+        ok, u, x1, x2, x3, w = sphere_light_paths(cam, y, w0)
         return w * 2 * np.pi * (1 - cos_a), (u, y, x1, x2, x3)
     env = 1.25 * draw(pilot)[0].max()
     out, got = [[] for _ in range(5)], 0
@@ -272,7 +287,8 @@ SPHERE_DEFECT = {"lens-new": COSINE_DEFECT, "caustic": "PMC_TEST_DROP_CAUSTIC_JA
 @pytest.mark.statistical
 def test_sphere_chains_keep_the_target_distribution(ctx, perturbation):
     """chains through the glass sphere, started at exact samples of C, keep C's pixel distribution after 100
-    mutations (chi^2 against an independent exact sample), every mutation of the one perturbation tried"""
+    mutations (chi^2 against an independent exact sample), every mutation of the one perturbation tried (measured,
+    20 000 chains: chi^2 53 and 54 over 52 cells, p 0.38 and 0.36; acceptance 0.70 and 0.94)"""
     u, final, u2, st = run_sphere_chains(ctx, perturbation)
     key = "lens_new" if perturbation == "lens-new" else "caustic"
     assert st[f"{key}_tried"] == st["mutations_tried"]
@@ -289,7 +305,47 @@ def test_sphere_chains_keep_the_target_distribution(ctx, perturbation):
 def test_sphere_check_detects_a_planted_defect(ctx, perturbation):
     """the same check fails with lens="new"'s link cosine on the transmitted side of the held sphere vertex
     (PMC_TEST_LINK_TRANSMITTED_COSINE), and with the caustics perturbation's du/dA(x1) dropped
-    (PMC_TEST_DROP_CAUSTIC_JACOBIAN)"""
+    (PMC_TEST_DROP_CAUSTIC_JACOBIAN) (measured, 20 000 chains: chi^2 500 and 804 over 52 cells, p 6e-75 and 5e-136;
+    the incidence angle at the held sphere vertex spans 0 .. 82 degrees)"""
     u, final, u2, _ = run_sphere_chains(ctx, perturbation, defines={SPHERE_DEFECT[perturbation]: 1})
     chi2, p, cells = final_chi2(u, final, u2, SPH_RES)
     assert p < 1e-6, f"{perturbation}: {SPHERE_DEFECT[perturbation]} not detected: chi2 {chi2:.1f} over {cells} cells"
+
+
+def test_sphere_chain_geometry_conserves_etendue():
+    """the sampler's claim (sphere_light_paths): through the sphere, the generalised geometry d omega_1 / dA(y) at
+    fixed x1 equals |cos_y| / |cos_1| d omega_y / dA(x1) at fixed y, both by finite differences of the numpy chain
+    (from the light to the floor, and from the floor to the light plane); and Snell's law at both sphere vertices"""
+    cam = camera_record(sphere_scene(SPH_RES))[0]
+    rng = np.random.default_rng(5)
+    u, y, x1, x2, x3 = sphere_exact_samples(cam, 2000, rng, pilot=20_000, batch=20_000)
+    unit = lambda w: w / np.linalg.norm(w, axis=-1, keepdims=True)
+    w0, w1 = unit(x3 - y), unit(x2 - x1)
+    for p, a, b in ((x3, unit(y - x3), unit(x2 - x3)), (x2, unit(x1 - x2), unit(x3 - x2))):
+        n = (p - SPH_C) / SPH_R
+        sin_out, sin_in = np.linalg.norm(np.cross(a, n), axis=1), np.linalg.norm(np.cross(b, n), axis=1)
+        np.testing.assert_allclose(sin_out, SPH_IOR * sin_in, rtol=1e-7, atol=1e-9)
+
+    def area_per_solid_angle(p, w, land):  # |dA / d omega| of the map direction w at p -> landing point (x, z)
+        e1 = unit(np.cross(w, [1.0, 0.0, 0.0]))
+        e2 = np.cross(w, e1)
+        h = 1e-6
+        d = [(land(p, unit(w + h * e)) - land(p, unit(w - h * e)))[:, [0, 2]] / (2 * h) for e in (e1, e2)]
+        return np.abs(d[0][:, 0] * d[1][:, 1] - d[0][:, 1] * d[1][:, 0])
+
+    def to_floor(p, w):
+        ok, _, b, wo = sphere_chain(p, w)
+        assert ok.all()
+        return to_plane(b, wo, 0.0)
+
+    def to_light(p, w):
+        ok, _, b, wo = sphere_chain(p, w)
+        assert ok.all()
+        return to_plane(b, wo, SPH_LY)
+    np.testing.assert_allclose(to_floor(y, w0), x1, atol=1e-9)
+    np.testing.assert_allclose(to_light(x1, w1), y, atol=1e-9)  # the chain is reversible
+    g = 1 / area_per_solid_angle(x1, w1, to_light)
+    dw_y_dA1 = 1 / area_per_solid_angle(y, w0, to_floor)
+    np.testing.assert_allclose(g, np.abs(w0[:, 1]) / np.abs(w1[:, 1]) * dw_y_dA1, rtol=1e-5)
+    assert np.ptp(np.log(g)) > 0.5  # the chain's geometry varies over the samples
+    assert np.ptp(np.log(np.abs(w0[:, 1]) / np.abs(w1[:, 1]))) > 0.3  # and so does the cosine ratio (0.9 .. 1.9)
