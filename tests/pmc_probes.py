@@ -379,3 +379,17 @@ def seed_only_iteration_images(d, iterations):
         out.append(cur - prev)
         prev = cur
     return np.array(out)
+
+
+def assert_chains_keep_the_target(u, final, u2, st, key, res, label):
+    """The stationarity check of chains started at exact samples u of the target: every mutation was a
+    ``key`` perturbation (stats key prefix: "lens_new", "caustic"), the chains really moved (acceptance in
+    (0.2, 0.99), median displacement > 1 px), and their final pixel distribution matches an independent exact
+    sample u2 (chi^2 p > 1e-3)."""
+    assert st[f"{key}_tried"] == st["mutations_tried"]
+    assert st["not_perturbable"] == 0
+    acc = st[f"{key}_accepted"] / st[f"{key}_tried"]
+    assert 0.2 < acc < 0.99, acc
+    assert np.median(np.hypot(*(final - u).T)) > 1.0
+    chi2, p, cells = final_chi2(u, final, u2, res)
+    assert p > 1e-3, f"{label}: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"

@@ -30,7 +30,7 @@ from pyrender_pmc.integrators.pmc import PMCSettings
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
 from pmc_probes import cbox_ds  # noqa: F401 (a fixture: pytest finds it in this module)
-from pmc_probes import (LE, LIGHT, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, ReverseProbe,
+from pmc_probes import (LE, LIGHT, MAXV, assert_chains_keep_the_target, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, ReverseProbe,
                         camera_rays, caustic_exact_samples, ds_maxv, exact_samples, final_chi2, find_paths, floor_start,
                         mirror_paths, mirror_scene, run_chains, run_proposals, seed_paths, set_camera_vertex,
                         set_vertex, signature)
@@ -203,13 +203,7 @@ DEFECT = {"floor": "PMC_TEST_DROP_LINK_DISTANCE", "tilted_mirror": "PMC_TEST_DRO
 @pytest.mark.statistical
 def test_lens_new_chains_keep_the_target_distribution(ctx, scene):
     u, final, u2, st, res = SCENES[scene](ctx)
-    assert st["lens_new_tried"] == st["mutations_tried"]  # every path was moved by the new perturbation
-    assert st["not_perturbable"] == 0
-    acc = st["lens_new_accepted"] / st["lens_new_tried"]
-    assert 0.2 < acc < 0.99, acc
-    assert np.median(np.hypot(*(final - u).T)) > 1.0
-    chi2, p, cells = final_chi2(u, final, u2, res)
-    assert p > 1e-3, f"{scene}: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
+    assert_chains_keep_the_target(u, final, u2, st, "lens_new", res, scene)   # every path moved by lens new
 
 
 # the tilted mirror's missing Jacobian moves the final histogram by only a few % in 100 mutations (p ~ 0.1):

@@ -28,7 +28,7 @@ from pyrender_pmc import layout
 from pyrender_pmc.integrators.pmc import PMCSettings
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from pmc_probes import (LE, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, final_chi2,
+from pmc_probes import (LE, MAXV, assert_chains_keep_the_target, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, final_chi2,
                         run_chains, run_proposals, set_camera_vertex, set_vertex)
 from test_pmc_lens_new import (SLAB_IOR, SLAB_LY, SLAB_T, _fresnel, _refract, _sphere_t, slab_exact_samples,
                                slab_scene, slab_target)
@@ -291,13 +291,7 @@ def test_sphere_chains_keep_the_target_distribution(ctx, perturbation):
     20 000 chains: chi^2 53 and 54 over 52 cells, p 0.38 and 0.36; acceptance 0.70 and 0.94)"""
     u, final, u2, st = run_sphere_chains(ctx, perturbation)
     key = "lens_new" if perturbation == "lens-new" else "caustic"
-    assert st[f"{key}_tried"] == st["mutations_tried"]
-    assert st["not_perturbable"] == 0
-    acc = st[f"{key}_accepted"] / st[f"{key}_tried"]
-    assert 0.2 < acc < 0.99, acc
-    assert np.median(np.hypot(*(final - u).T)) > 1.0
-    chi2, p, cells = final_chi2(u, final, u2, SPH_RES)
-    assert p > 1e-3, f"{perturbation}: chi2 {chi2:.1f} over {cells} cells (p = {p:.2e})"
+    assert_chains_keep_the_target(u, final, u2, st, key, SPH_RES, perturbation)
 
 
 @pytest.mark.parametrize("perturbation", ["lens-new", "caustic"])
