@@ -290,7 +290,6 @@ def test_planted_caustic_error_fails_in_the_crop():
     assert not ok_d
 
 
-@pytest.mark.parametrize("pool", ["stratified", "variance+caustics"])
 def _synthetic_runs(bias, sd, K=24, J=24, H=8, W=8, seed=5):
     """CVRuns whose estimate is exactly the reference x (1 + bias), with standard error sd (D's runs around 0
     and the seed-only runs around the biased image, each sample's mean and spread exact)."""
@@ -321,6 +320,7 @@ def test_a_power_failure_beside_a_large_t_is_reported_as_a_failed_agreement():
     assert A.cv_power_check(runs, ref, var, 0.04) == (True, "")
 
 
+@pytest.mark.parametrize("pool", ["stratified", "variance+caustics"])
 def test_seed_image_is_what_a_seed_only_run_renders(pool):
     """PMCERE.seed_image() is the flush of every seed plus the split classes: a seed-only run's image equals
     it, and in a run with chains it holds the same seeds (the pre-pass and chains never write it)."""
