@@ -53,11 +53,13 @@ def render(ds, regeneration, r_mode, weights="constant", seed=11, **extra):
 
 
 def class_z(p) -> dict:
-    """Per seed class of the chained seeds — pool (eye / light) x path class x R band (R < 1/2 or not: all
-    fixed before the chains run) — (z, seeds, Σ W R, mean R, 4σ / Σ W R)."""
+    """Per seed class of the chained seeds — pool (eye / light) x path class x membership in the caustic class
+    𝒞 (the kernel's verdict: where w_E applies) x R band (R < 1/2 or not: all fixed before the chains run) —
+    (z, seeds, Σ W R, mean R, 4σ / Σ W R)."""
     rec = p.seed_table.per_seed()
     chained = rec["finished"] & (rec["owed"] > 0)
-    keys = np.stack([rec["pool_id"] == constants.POOL_CAUSTICS, rec["path_class"], rec["R"] < 0.5], -1)
+    keys = np.stack([rec["pool_id"] == constants.POOL_CAUSTICS, rec["path_class"], rec["in_caustic_class"],
+                     rec["R"] < 0.5], -1)
     names = {b: n for n, b in constants.PATH_CLASSES.items()}
     out = {}
     for key in sorted({tuple(k) for k in keys[chained]}):
@@ -65,7 +67,8 @@ def class_z(p) -> dict:
         diff = rec["deposited"][sel] - rec["owed"][sel]
         sd = math.sqrt((diff ** 2).sum())
         owed = rec["owed"][sel].sum()
-        name = f"{'light' if key[0] else 'eye'}/{names.get(key[1], key[1])}/R{'<' if key[2] else '>='}0.5"
+        name = (f"{'light' if key[0] else 'eye'}/{names.get(key[1], key[1])}{'/in C' if key[2] else ''}"
+                f"/R{'<' if key[3] else '>='}0.5")
         out[name] = (diff.sum() / sd if sd > 0 else 0.0, int(sel.sum()), owed, rec["R"][sel].mean(), 4 * sd / owed)
     return out
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from ...errors import PyrenderPMCError
 from .pools.base import Prepass
-from .pools.caustics import in_caustic_class
+from .pools.base import in_caustic_class
 from .pools.stratified import stratified_positions
 
 PREPASS_KEY = 0x5EED5EED

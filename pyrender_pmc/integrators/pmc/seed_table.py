@@ -161,13 +161,17 @@ class SeedTable:
 
     def per_seed(self) -> dict:
         """Every seed's record (arrays over the global seed index, for the tests' per-class deposit
-        identity): ``pool_id`` and ``path_class`` of its batch, ``W``, its regeneration weight ``R``, the
+        identity): ``pool_id`` and ``path_class`` of its batch, ``in_caustic_class`` (its path is in 𝒞: the
+        kernel's verdict; every light seed is), ``W``, its regeneration weight ``R``, the
         energy it is owed (``owed`` = W R), its chain count, what its finished chains deposited, ``state``
         (NOT_REACHED, STARTED, FLUSHED) and ``finished`` (started and every chain finished)."""
         cat = lambda name: (np.concatenate([np.asarray(getattr(b, name), np.float64) for b in self.batches])
                             if self.batches else np.zeros(0))
         pool_id = np.concatenate([np.full(b.n, b.pool_id) for b in self.batches]) if self.batches else np.zeros(0)
+        in_c = (np.concatenate([np.ones(b.n, bool) if b.in_caustic_class is None else b.in_caustic_class
+                                for b in self.batches]) if self.batches else np.zeros(0, bool))
         return {"pool_id": pool_id.astype(np.int64), "path_class": cat("path_class").astype(np.int64),
+                "in_caustic_class": in_c,
                 "W": cat("W"), "R": cat("R"), "owed": self.energy.copy(), "n_chains": self.n_chains.copy(),
                 "deposited": self.deposited.copy(), "state": self.state.copy(),
                 "finished": (self.state == STARTED) & (self.chains_done == self.n_chains)}

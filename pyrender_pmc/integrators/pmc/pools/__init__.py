@@ -1,6 +1,7 @@
 """Regeneration pools (the interface is in base.py)."""
 from .base import DrawContext, EyeTrace, LightTrace, Pool, PoolSetup, Prepass, SeedBatch, SeedTracer, pixel_seed_batch
-from .caustics import CausticsPool, CausticWeighting, caustic_weights, in_caustic_class
+from .base import in_caustic_class
+from .caustics import CausticsPool, CausticWeighting, caustic_weights
 from .stratified import StratifiedPixelPool, stratified_positions
 from .variance import VariancePixelPool, perceptual_variance, tvi
 

@@ -41,6 +41,7 @@ class SeedBatch:
     recorder: object = None    # recorder(indices, slots, R_deposit): re-trace seeds `indices` into slots
     pt_energy: np.ndarray = None   # (n, 3) or None: the pt classes' energies x R, splatted when traced
     pt_luminance: float = 0.0      # their luminance x R summed over the batch (stats["energy_split"])
+    in_caustic_class: np.ndarray = None   # (n,) bool: the seed's path is in the caustic class 𝒞 (None: all are)
     info: dict = field(default_factory=dict)
 
     @property
@@ -57,6 +58,13 @@ class SeedBatch:
         """Re-trace seeds ``indices`` into population ``slots``; their headers carry ``R_deposit`` (the
         weight every deposit of the chain is multiplied by: R, or 1 when R entered the chain count)."""
         self.recorder(np.asarray(indices), np.asarray(slots), np.asarray(R_deposit, np.float32))
+
+
+def in_caustic_class(sig) -> np.ndarray:
+    """Membership in the caustic class 𝒞 of seed paths, from their signatures (PATH_SIG_*): the verdict bit
+    PATH_SIG_CAUSTIC_CLASS that the kernels' one test (in_caustic_class of kernels/pmc/path_class.h) wrote
+    into each signature."""
+    return (np.asarray(sig, np.int64) & constants.PATH_SIG_CAUSTIC_CLASS) != 0
 
 
 @dataclass
@@ -201,4 +209,5 @@ def pixel_seed_batch(ctx: DrawContext, pool_id: int, positions: np.ndarray, R: n
         tracer.record_eye(positions[idx], ids[idx], R_dep, pool_id, slots)
 
     return SeedBatch(pool_id=pool_id, positions=positions, f=eye.f, W=eye.W, R=R, path_class=eye.path_class,
-                     recorder=recorder, pt_energy=pt_rgb, pt_luminance=pt_luminance, info=info or {})
+                     recorder=recorder, pt_energy=pt_rgb, pt_luminance=pt_luminance,
+                     in_caustic_class=in_caustic_class(eye.signature), info=info or {})

@@ -33,18 +33,11 @@ import numpy as np
 
 from ....errors import PyrenderPMCError
 from .. import constants
-from .base import Pool, SeedBatch
+from .base import Pool, SeedBatch, in_caustic_class
 
 # path classes that hold caustic-class paths: in pt_classes, an eye seed's path of 𝒞 would be path traced
 # (splatted with R_pixel) before the caustic weight w_E could apply
 CLASSES_SHARED_WITH_LIGHT_SEEDS = ("diffuse", "caustic")
-
-
-def in_caustic_class(sig) -> np.ndarray:
-    """Membership in 𝒞 of the seed kernel's kept paths, from their signatures (PATH_SIG_*): the verdict
-    bit PATH_SIG_CAUSTIC_CLASS that the kernels' one test (in_caustic_class of kernels/pmc/path_class.h)
-    wrote into each signature."""
-    return (np.asarray(sig, np.int64) & constants.PATH_SIG_CAUSTIC_CLASS) != 0
 
 
 def caustic_weights(mode: str, R_G2C: float, n_pixels: int, n_uniform: int, n_L: int):
