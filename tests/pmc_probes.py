@@ -174,6 +174,18 @@ def camera_rays(cam, u):
     return o, d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def camera_project(cam, p):
+    """raster points of world points p (the inverse of camera_rays) and the unit directions eye -> p"""
+    o = cam["origin"][:3].astype(np.float64)
+    f, r, up = (cam[k][:3].astype(np.float64) for k in ("forward", "right", "up"))
+    t, a = float(cam["tan_half_fov"]), float(cam["aspect"])
+    W, H = int(cam["width"]), int(cam["height"])
+    d = p - o
+    z = d @ f
+    u = np.stack([((d @ r) / z / (t * a) + 1) * W / 2, (1 - (d @ up) / z / t) * H / 2], -1)
+    return u, d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
 def target(cam, u, y):
     """C(u, y) = rho/pi |cos_1| |cos_y| / d^2 Le for the path camera -> floor -> light point y"""
     o, d = camera_rays(cam, u)

@@ -552,19 +552,26 @@ def _slab_samples(res, P):
     return slab_exact_samples(cam, P, rng, res), slab_exact_samples(cam, 4 * P, rng, res)[0]
 
 
-def run_slab_chains(ctx, defines=None, P=60_000):
-    res = 32
-    sc = slab_scene(res)
-    ds = DeviceScene(sc, ctx)
-    cam = camera_record(sc)[0]
-    (u, y, x1, x2, x3), u2 = _slab_samples(res, P)
-    v = np.zeros((P, 5), layout.PATH_VERTEX)
+def slab_paths(sc, cam, u, y, x1, x2, x3):
+    """stored paths camera -> floor x1 -> slab bottom x2 -> slab top x3 -> light point y (P, 5) of slab_scene
+    (the bottom is prim 2, the top prim 4, the light prim 6), raster points u"""
+    v = np.zeros((len(u), 5), layout.PATH_VERTEX)
     set_camera_vertex(v, cam, u)
     glass = sc.material_index("glass")
     set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
     set_vertex(v, 2, x2, (0, -1, 0), VTX_SPECULAR | VTX_REFRACT, glass, prim=2)
     set_vertex(v, 3, x3, (0, 1, 0), VTX_SPECULAR | VTX_REFRACT | VTX_INSIDE, glass, prim=4)
     set_vertex(v, 4, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=6, light=0)
+    return v
+
+
+def run_slab_chains(ctx, defines=None, P=60_000):
+    res = 32
+    sc = slab_scene(res)
+    ds = DeviceScene(sc, ctx)
+    cam = camera_record(sc)[0]
+    (u, y, x1, x2, x3), u2 = _slab_samples(res, P)
+    v = slab_paths(sc, cam, u, y, x1, x2, x3)
     final, p = run_chains(ctx, ds, v, u, PMCSettings(population=P, mutations=25, radii=(2.0, 6.0), lens="new",
                                                     adapt_alpha="off"), seed=73, defines=defines)
     return u, final, u2, p.stats, res

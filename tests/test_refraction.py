@@ -28,28 +28,16 @@ from pyrender_pmc import layout
 from pyrender_pmc.integrators.pmc import PMCSettings
 from pyrender_pmc.scene.device import DeviceScene, camera_record
 
-from pmc_probes import (LE, MAXV, assert_chains_keep_the_target, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR, final_chi2,
-                        run_chains, run_proposals, set_camera_vertex, set_vertex)
+from pmc_probes import (LE, MAXV, VTX_DIFFUSE, VTX_EMITTER, VTX_INSIDE, VTX_REFRACT, VTX_SPECULAR,
+                        assert_chains_keep_the_target, camera_project, final_chi2, run_chains, run_proposals,
+                        set_camera_vertex, set_vertex)
 from test_pmc_lens_new import (SLAB_IOR, SLAB_LY, SLAB_T, _fresnel, _refract, _sphere_t, slab_exact_samples,
-                               slab_scene, slab_target)
+                               slab_paths, slab_scene, slab_target)
 
 COSINE_DEFECT = "PMC_TEST_LINK_TRANSMITTED_COSINE"
 
 
 # ---- (a) the slab: the kernel's ratio against C J with J by finite differences -------------------------------
-
-def slab_paths(sc, cam, u, y, x1, x2, x3):
-    """stored paths camera -> floor x1 -> slab bottom x2 -> slab top x3 -> light point y (P, 5) of slab_scene
-    (the bottom is prim 2, the top prim 4, the light prim 6), raster points u"""
-    v = np.zeros((len(u), 5), layout.PATH_VERTEX)
-    set_camera_vertex(v, cam, u)
-    glass = sc.material_index("glass")
-    set_vertex(v, 1, x1, (0, 1, 0), VTX_DIFFUSE, sc.material_index("floor"))
-    set_vertex(v, 2, x2, (0, -1, 0), VTX_SPECULAR | VTX_REFRACT, glass, prim=2)
-    set_vertex(v, 3, x3, (0, 1, 0), VTX_SPECULAR | VTX_REFRACT | VTX_INSIDE, glass, prim=4)
-    set_vertex(v, 4, y, (0, -1, 0), VTX_EMITTER | VTX_DIFFUSE, sc.material_index("k"), prim=6, light=0)
-    return v
-
 
 def slab_light_point(x1, x2):
     """the light point of the ray x1 -> x2 refracted into the slab's bottom, out of its top, up to the light plane"""
@@ -151,18 +139,6 @@ def sphere_scene(res):
                    {"type": "sphere", "material": "glass", "center": SPH_C.tolist(), "radius": SPH_R}],
         "integrator": {"max_segments": 4},
     })
-
-
-def camera_project(cam, p):
-    """raster points of world points p (the inverse of camera_rays) and the unit directions eye -> p"""
-    o = cam["origin"][:3].astype(np.float64)
-    f, r, up = (cam[k][:3].astype(np.float64) for k in ("forward", "right", "up"))
-    t, a = float(cam["tan_half_fov"]), float(cam["aspect"])
-    W, H = int(cam["width"]), int(cam["height"])
-    d = p - o
-    z = d @ f
-    u = np.stack([((d @ r) / z / (t * a) + 1) * W / 2, (1 - (d @ up) / z / t) * H / 2], -1)
-    return u, d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
 def sphere_chain(p, w):
